@@ -1,0 +1,233 @@
+//! Producing the next generation from an evaluated one.
+//!
+//! Both schemes read `scores` (one per member, larger is better: a minimised fitness is
+//! negated before it gets here) and the species of the evaluated generation, and return
+//! the genomes of the next generation in a deterministic order. Ties are always broken by
+//! member order, never by hash-map order or address.
+
+use super::config::NeatConfig;
+use super::crossover::crossover;
+use super::mutation::Mutator;
+use super::species::Species;
+use super::stagnation;
+use neatwalk_shared::{Genome, InnovationRegistry};
+use rand::Rng;
+
+/// Every species of the evaluated generation went extinct (canonical stagnation removed
+/// them all); the caller decides whether to restart from a fresh population.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Extinction;
+
+/// Members of a species, best first (ties: earlier member first).
+fn ranked(s: &Species, scores: &[f64]) -> Vec<usize> {
+    let mut m = s.members.clone();
+    m.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
+    m
+}
+
+/// Mean score of a species' members.
+fn mean_score(s: &Species, scores: &[f64]) -> f64 {
+    s.members.iter().map(|&m| scores[m]).sum::<f64>() / s.members.len() as f64
+}
+
+/// The reference's population management (SEED-SPEC §5).
+///
+/// 1. each species keeps its best `max_offspring + 1` members;
+/// 2. while the survivors outnumber `max_population`, the species whose best is worst
+///    is dropped (never the last one);
+/// 3. each species gets an offspring quota linear in its mean score, from
+///    `min_offspring` (worst) to `max_offspring` (best; every species when all tie);
+/// 4. the dominant crosses with each of the others in turn (with itself in a species of
+///    one), each child is mutated, and the survivors are carried over unchanged.
+///
+/// Returns the next generation: survivors first (by species), then the children.
+pub fn reference(
+    genomes: &[&Genome],
+    scores: &[f64],
+    species: &mut Vec<Species>,
+    config: &NeatConfig,
+    registry: &mut InnovationRegistry,
+    rng: &mut impl Rng,
+) -> Vec<Genome> {
+    let means: Vec<f64> = species.iter().map(|s| mean_score(s, scores)).collect();
+    let mut kept: Vec<(usize, Vec<usize>)> = species
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let mut r = ranked(s, scores);
+            r.truncate(config.max_offspring + 1);
+            (i, r)
+        })
+        .collect();
+    let total = |k: &[(usize, Vec<usize>)]| k.iter().map(|(_, m)| m.len()).sum::<usize>();
+    while total(&kept) > config.max_population && kept.len() > 1 {
+        // Worst best score; ties drop the younger species (later in order).
+        let worst = (0..kept.len())
+            .min_by(|&a, &b| scores[kept[a].1[0]].total_cmp(&scores[kept[b].1[0]]).then(b.cmp(&a)))
+            .expect("non-empty");
+        kept.remove(worst);
+    }
+    let (lo, hi) = kept
+        .iter()
+        .map(|(i, _)| means[*i])
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), m| (lo.min(m), hi.max(m)));
+    let mut next: Vec<Genome> = Vec::new();
+    let mut children: Vec<Genome> = Vec::new();
+    let mut mutator = Mutator { config, registry, rng };
+    for (si, members) in &kept {
+        let quota = if hi > lo {
+            let t = (means[*si] - lo) / (hi - lo);
+            (config.min_offspring as f64 + t * (config.max_offspring - config.min_offspring) as f64).round() as usize
+        } else {
+            config.max_offspring
+        };
+        let dominant = genomes[members[0]];
+        for q in 0..quota {
+            let partner = if members.len() > 1 { genomes[members[1 + q % (members.len() - 1)]] } else { dominant };
+            let mut child = crossover(dominant, partner, config, mutator.rng);
+            mutator.mutate(&mut child);
+            children.push(child);
+        }
+        next.extend(members.iter().map(|&m| genomes[m].clone()));
+    }
+    // The next speciation compares with each kept species' dominant.
+    let kept_species: Vec<Species> = kept
+        .iter()
+        .map(|(si, members)| {
+            let mut s = species[*si].clone();
+            s.representative = genomes[members[0]].clone();
+            s
+        })
+        .collect();
+    *species = kept_species;
+    next.extend(children);
+    next
+}
+
+/// Splits `total` offspring among species in proportion to `shares` (largest remainder;
+/// equal split when every share is zero). The result sums to `total` exactly.
+pub fn apportion(shares: &[f64], total: usize) -> Vec<usize> {
+    if shares.is_empty() {
+        return Vec::new();
+    }
+    let sum: f64 = shares.iter().sum();
+    let exact: Vec<f64> = if sum > 0.0 && sum.is_finite() {
+        shares.iter().map(|s| s / sum * total as f64).collect()
+    } else {
+        vec![total as f64 / shares.len() as f64; shares.len()]
+    };
+    let mut counts: Vec<usize> = exact.iter().map(|e| e.floor() as usize).collect();
+    let mut left = total - counts.iter().sum::<usize>().min(total);
+    let mut order: Vec<usize> = (0..shares.len()).collect();
+    order.sort_by(|&a, &b| (exact[b] - exact[b].floor()).total_cmp(&(exact[a] - exact[a].floor())).then(a.cmp(&b)));
+    for &i in order.iter().cycle() {
+        if left == 0 {
+            break;
+        }
+        counts[i] += 1;
+        left -= 1;
+    }
+    counts
+}
+
+/// Canonical NEAT reproduction (SEED-SPEC §6).
+///
+/// Stagnant species are removed (the best `species_elitism` are protected); scores are
+/// shifted so the worst is 0 (so zero and negative fitness work) and, with
+/// `fitness_sharing`, divided by species size; offspring are apportioned by the summed
+/// shares; champions of large species are copied unchanged; parents come from the best
+/// `survival_threshold` of each species; `mutation_only_prob` of the children are
+/// mutated clones, the rest crossovers (with `interspecies_mating_prob` taking the second
+/// parent from another species), then mutated.
+#[allow(clippy::too_many_arguments)]
+pub fn canonical(
+    genomes: &[&Genome],
+    scores: &[f64],
+    species: &mut Vec<Species>,
+    config: &NeatConfig,
+    registry: &mut InnovationRegistry,
+    rng: &mut impl Rng,
+    generation: u64,
+) -> Result<Vec<Genome>, Extinction> {
+    stagnation::update(species, scores, generation);
+    let keep = stagnation::survivors(species, scores, generation, config);
+    let mut alive: Vec<Species> = species.iter().zip(&keep).filter(|(_, k)| **k).map(|(s, _)| s.clone()).collect();
+    if alive.is_empty() {
+        return Err(Extinction);
+    }
+    let floor = alive.iter().flat_map(|s| s.members.iter().map(|&m| scores[m])).fold(f64::INFINITY, f64::min);
+    let shares: Vec<f64> = alive
+        .iter()
+        .map(|s| {
+            let sum: f64 = s.members.iter().map(|&m| scores[m] - floor).sum();
+            if config.fitness_sharing { sum / s.members.len() as f64 } else { sum }
+        })
+        .collect();
+    let quotas = apportion(&shares, config.population_size);
+    let pools: Vec<Vec<usize>> = alive
+        .iter()
+        .map(|s| {
+            let r = ranked(s, scores);
+            let n = ((r.len() as f64 * config.survival_threshold).ceil() as usize).clamp(1, r.len());
+            r[..n].to_vec()
+        })
+        .collect();
+    let mut next = Vec::with_capacity(config.population_size);
+    let mut mutator = Mutator { config, registry, rng };
+    for (si, s) in alive.iter().enumerate() {
+        let quota = quotas[si];
+        if quota == 0 {
+            continue;
+        }
+        let pool = &pools[si];
+        let elites = if s.members.len() >= config.elitism_min_species_size { config.elitism.min(quota) } else { 0 };
+        let best = ranked(s, scores);
+        next.extend(best.iter().take(elites).map(|&m| genomes[m].clone()));
+        for _ in elites..quota {
+            let a = pool[mutator.rng.random_range(0..pool.len())];
+            let mut child = if pool.len() == 1 && alive.len() == 1 || mutator.rng.random_bool(config.mutation_only_prob)
+            {
+                genomes[a].clone()
+            } else {
+                let b = if alive.len() > 1 && mutator.rng.random_bool(config.interspecies_mating_prob) {
+                    let mut other = mutator.rng.random_range(0..alive.len() - 1);
+                    if other >= si {
+                        other += 1;
+                    }
+                    pools[other][mutator.rng.random_range(0..pools[other].len())]
+                } else {
+                    pool[mutator.rng.random_range(0..pool.len())]
+                };
+                // The fitter parent dominates; on a tie the smaller genome does.
+                let a_first = scores[a] > scores[b]
+                    || (scores[a] == scores[b] && genomes[a].connections.len() <= genomes[b].connections.len());
+                let (dom, rec) = if a_first { (a, b) } else { (b, a) };
+                crossover(genomes[dom], genomes[rec], config, mutator.rng)
+            };
+            mutator.mutate(&mut child);
+            next.push(child);
+        }
+    }
+    // Representatives for the next speciation: a random member of this generation.
+    for s in alive.iter_mut() {
+        let m = s.members[mutator.rng.random_range(0..s.members.len())];
+        s.representative = genomes[m].clone();
+    }
+    *species = alive;
+    Ok(next)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn apportion_sums_exactly() {
+        assert_eq!(apportion(&[1.0, 1.0, 1.0], 10).iter().sum::<usize>(), 10);
+        assert_eq!(apportion(&[1.0, 1.0, 1.0], 10), vec![4, 3, 3]);
+        assert_eq!(apportion(&[0.0, 0.0], 5), vec![3, 2], "all zero: equal split");
+        assert_eq!(apportion(&[3.0, 1.0], 8), vec![6, 2]);
+        assert_eq!(apportion(&[1.0], 7), vec![7]);
+        assert!(apportion(&[], 7).is_empty());
+    }
+}

@@ -1,0 +1,125 @@
+//! Species and speciation.
+//!
+//! A species keeps a representative genome from the previous generation. A new genome
+//! joins the first species (in creation order) that accepts it, or founds a new one:
+//! - `representative` rule (canonical NEAT): within the threshold of the representative;
+//! - `all_members` rule (the reference): within the threshold of the representative and of
+//!   every member already placed this generation.
+
+use super::config::{NeatConfig, SpeciationRule};
+use super::distance::distance;
+use neatwalk_shared::Genome;
+use serde::{Deserialize, Serialize};
+
+/// One species.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Species {
+    /// Stable id, in creation order.
+    pub id: u64,
+    /// Generation in which the species appeared.
+    pub created: u64,
+    /// The genome new genomes are compared with (from the previous generation).
+    pub representative: Genome,
+    /// Indices into the current generation's members.
+    pub members: Vec<usize>,
+    /// Best score (internal, larger is better) any member ever reached.
+    pub best_score: f64,
+    /// Generation in which `best_score` last improved.
+    pub last_improved: u64,
+}
+
+/// Places every genome of a new generation into `species`, creating species as needed
+/// and dropping the ones left empty. Deterministic: genomes and species in order.
+pub fn speciate(
+    genomes: &[&Genome],
+    species: &mut Vec<Species>,
+    config: &NeatConfig,
+    generation: u64,
+    next_species_id: &mut u64,
+) {
+    for s in species.iter_mut() {
+        s.members.clear();
+    }
+    let threshold = config.compatibility_threshold;
+    for (index, genome) in genomes.iter().enumerate() {
+        let found = species.iter().position(|s| {
+            distance(genome, &s.representative, config) <= threshold
+                && (config.speciation == SpeciationRule::Representative
+                    || s.members.iter().all(|&m| distance(genome, genomes[m], config) <= threshold))
+        });
+        match found {
+            Some(si) => species[si].members.push(index),
+            None => {
+                species.push(Species {
+                    id: *next_species_id,
+                    created: generation,
+                    representative: (*genome).clone(),
+                    members: vec![index],
+                    best_score: f64::NEG_INFINITY,
+                    last_improved: generation,
+                });
+                *next_species_id += 1;
+            }
+        }
+    }
+    species.retain(|s| !s.members.is_empty());
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::neat::config::Preset;
+    use neatwalk_shared::{Activation, ConnectionGene, NodeId};
+
+    fn genome(weight: f64) -> Genome {
+        let mut g = Genome::empty(1, 1, Activation::Sigmoid);
+        g.insert_connection(ConnectionGene {
+            innovation: 0,
+            input: NodeId(0),
+            output: NodeId(1),
+            weight,
+            enabled: true,
+        });
+        g
+    }
+
+    #[test]
+    fn all_members_rule_is_stricter_than_representative() {
+        // Weights 0, 0.5, 1.0 with c3 = 1 and threshold 0.6: the representative (0) accepts
+        // 0.5 but not 1.0; 1.0 is within 0.6 of 0.5, yet founds its own species.
+        let mut config = NeatConfig::preset(Preset::Reference);
+        config.weight_coefficient = 1.0;
+        config.compatibility_threshold = 0.6;
+        let gs = [genome(0.0), genome(0.5), genome(1.0)];
+        let refs: Vec<&Genome> = gs.iter().collect();
+        let mut species = Vec::new();
+        let mut next = 0;
+        speciate(&refs, &mut species, &config, 0, &mut next);
+        assert_eq!(species.len(), 2);
+        assert_eq!(species[0].members, vec![0, 1]);
+        // Representative rule with threshold 0.6: 0.5 joins species 0 and so would 1.0
+        // if the representative were 0.5; with representative 0 it founds a new one.
+        config.speciation = SpeciationRule::Representative;
+        config.compatibility_threshold = 1.0;
+        let mut species = Vec::new();
+        speciate(&refs, &mut species, &config, 0, &mut next);
+        assert_eq!(species.len(), 1);
+        assert_eq!(species[0].members, vec![0, 1, 2]);
+    }
+
+    #[test]
+    fn empty_species_are_dropped_and_ids_are_kept() {
+        let config = NeatConfig::preset(Preset::Canonical);
+        let gs = [genome(0.0)];
+        let refs: Vec<&Genome> = gs.iter().collect();
+        let mut next = 0;
+        let mut species = Vec::new();
+        speciate(&refs, &mut species, &config, 0, &mut next);
+        let far = [genome(100.0)];
+        let refs: Vec<&Genome> = far.iter().collect();
+        speciate(&refs, &mut species, &config, 1, &mut next);
+        assert_eq!(species.len(), 1);
+        assert_eq!(species[0].id, 1);
+        assert_eq!(species[0].created, 1);
+    }
+}

@@ -1,0 +1,68 @@
+//! Stagnation: species that stop improving stop reproducing (canonical NEAT).
+
+use super::config::NeatConfig;
+use super::species::Species;
+
+/// Records each species' best score of this generation (`scores` indexed by member).
+pub fn update(species: &mut [Species], scores: &[f64], generation: u64) {
+    for s in species.iter_mut() {
+        let best = s.members.iter().map(|&m| scores[m]).fold(f64::NEG_INFINITY, f64::max);
+        if best > s.best_score {
+            s.best_score = best;
+            s.last_improved = generation;
+        }
+    }
+}
+
+/// Which species may still reproduce: the non-stagnant ones, plus the
+/// `species_elitism` species with the best current scores whatever their age.
+pub fn survivors(species: &[Species], scores: &[f64], generation: u64, config: &NeatConfig) -> Vec<bool> {
+    let current_best = |s: &Species| s.members.iter().map(|&m| scores[m]).fold(f64::NEG_INFINITY, f64::max);
+    let mut order: Vec<usize> = (0..species.len()).collect();
+    // Best current score first; ties broken by the older species.
+    order.sort_by(|&a, &b| current_best(&species[b]).total_cmp(&current_best(&species[a])).then(a.cmp(&b)));
+    let mut keep: Vec<bool> =
+        species.iter().map(|s| generation - s.last_improved < u64::from(config.stagnation_generations)).collect();
+    for &i in order.iter().take(config.species_elitism) {
+        keep[i] = true;
+    }
+    keep
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::neat::config::Preset;
+    use neatwalk_shared::{Activation, Genome};
+
+    fn species(id: u64, members: Vec<usize>) -> Species {
+        Species {
+            id,
+            created: 0,
+            representative: Genome::empty(1, 1, Activation::Sigmoid),
+            members,
+            best_score: f64::NEG_INFINITY,
+            last_improved: 0,
+        }
+    }
+
+    #[test]
+    fn stagnant_species_stop_unless_protected() {
+        let mut config = NeatConfig::preset(Preset::Canonical);
+        config.stagnation_generations = 3;
+        config.species_elitism = 1;
+        let mut s = vec![species(0, vec![0]), species(1, vec![1]), species(2, vec![2])];
+        let scores = [5.0, 1.0, 3.0];
+        update(&mut s, &scores, 0);
+        // No improvement for 3 generations.
+        for g in 1..=3 {
+            update(&mut s, &scores, g);
+        }
+        let keep = survivors(&s, &scores, 3, &config);
+        assert_eq!(keep, vec![true, false, false], "only the best species is protected");
+        // Species 1 improves: it is no longer stagnant.
+        update(&mut s, &[5.0, 9.0, 3.0], 4);
+        let keep = survivors(&s, &[5.0, 9.0, 3.0], 4, &config);
+        assert_eq!(keep, vec![false, true, false]);
+    }
+}

@@ -1,0 +1,351 @@
+//! Genes and the structural invariants every genome keeps.
+//!
+//! A genome lists its node genes sorted by id and its connection genes sorted by
+//! innovation number. Node ids `0..num_inputs` are the inputs, the next `num_outputs`
+//! ids the outputs, anything above is hidden. The invariants checked by
+//! [`Genome::validate`] are the ones every operator must keep: no dangling reference,
+//! no duplicate (parallel) gene, no self loop, and an acyclic graph of enabled genes.
+//! Workers call `validate` on every genome they receive, so a corrupt genome is a
+//! clear error instead of a hung or wrong evaluation.
+
+use crate::activation::Activation;
+use serde::{Deserialize, Serialize};
+
+/// A node's id, stable across every genome of an experiment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct NodeId(pub u32);
+
+impl std::fmt::Display for NodeId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0)
+    }
+}
+
+/// What a node is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NodeKind {
+    /// Set from the task's observation; never the target of a connection.
+    Input,
+    /// Read by the task as an action; never the source of a connection.
+    Output,
+    /// Added by structural mutation.
+    Hidden,
+}
+
+/// A node gene. Inputs ignore `bias` and `activation`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NodeGene {
+    pub id: NodeId,
+    pub kind: NodeKind,
+    pub bias: f64,
+    pub activation: Activation,
+}
+
+/// A connection gene.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConnectionGene {
+    /// Historical marking: equal in every genome for the same `(input, output)` pair.
+    pub innovation: u64,
+    pub input: NodeId,
+    pub output: NodeId,
+    pub weight: f64,
+    pub enabled: bool,
+}
+
+/// A genome: the genotype of one feed-forward network.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Genome {
+    pub num_inputs: u32,
+    pub num_outputs: u32,
+    /// Sorted by id, strictly.
+    pub nodes: Vec<NodeGene>,
+    /// Sorted by innovation, strictly.
+    pub connections: Vec<ConnectionGene>,
+}
+
+/// Why a genome is not well formed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GenomeError {
+    #[error("genome has {found} input/output nodes, expected {inputs} inputs and {outputs} outputs")]
+    Layout { inputs: u32, outputs: u32, found: usize },
+    #[error("nodes[{index}]: {problem}")]
+    BadNode { index: usize, problem: String },
+    #[error("connections[{index}] (innovation {innovation}): {problem}")]
+    BadConnection { index: usize, innovation: u64, problem: String },
+    #[error("enabled connections form a cycle through node {0}")]
+    Cycle(NodeId),
+}
+
+impl Genome {
+    /// A genome with only input and output nodes and no connection.
+    pub fn empty(num_inputs: u32, num_outputs: u32, output_activation: Activation) -> Genome {
+        let mut nodes = Vec::with_capacity((num_inputs + num_outputs) as usize);
+        for i in 0..num_inputs {
+            nodes.push(NodeGene { id: NodeId(i), kind: NodeKind::Input, bias: 0.0, activation: Activation::Identity });
+        }
+        for o in 0..num_outputs {
+            nodes.push(NodeGene {
+                id: NodeId(num_inputs + o),
+                kind: NodeKind::Output,
+                bias: 0.0,
+                activation: output_activation,
+            });
+        }
+        Genome { num_inputs, num_outputs, nodes, connections: Vec::new() }
+    }
+
+    /// Ids of the input nodes.
+    pub fn input_ids(&self) -> impl Iterator<Item = NodeId> {
+        (0..self.num_inputs).map(NodeId)
+    }
+
+    /// Ids of the output nodes.
+    pub fn output_ids(&self) -> impl Iterator<Item = NodeId> + use<> {
+        let start = self.num_inputs;
+        (start..start + self.num_outputs).map(NodeId)
+    }
+
+    /// Index of a node gene by id.
+    pub fn node_index(&self, id: NodeId) -> Option<usize> {
+        self.nodes.binary_search_by_key(&id, |n| n.id).ok()
+    }
+
+    /// The node gene with this id.
+    pub fn node(&self, id: NodeId) -> Option<&NodeGene> {
+        self.node_index(id).map(|i| &self.nodes[i])
+    }
+
+    /// Index of the connection gene with this innovation number.
+    pub fn connection_index(&self, innovation: u64) -> Option<usize> {
+        self.connections.binary_search_by_key(&innovation, |c| c.innovation).ok()
+    }
+
+    /// Whether any gene (enabled or not) links `input` to `output`.
+    pub fn has_connection(&self, input: NodeId, output: NodeId) -> bool {
+        self.connections.iter().any(|c| c.input == input && c.output == output)
+    }
+
+    /// Number of hidden nodes.
+    pub fn hidden_count(&self) -> usize {
+        self.nodes.iter().filter(|n| n.kind == NodeKind::Hidden).count()
+    }
+
+    /// Number of enabled connection genes.
+    pub fn enabled_count(&self) -> usize {
+        self.connections.iter().filter(|c| c.enabled).count()
+    }
+
+    /// Whether enabling a connection `from -> to` would close a cycle of enabled genes,
+    /// i.e. whether `from` is reachable from `to` (or they are the same node).
+    pub fn creates_cycle(&self, from: NodeId, to: NodeId) -> bool {
+        if from == to {
+            return true;
+        }
+        let mut stack = vec![to];
+        let mut seen = vec![to];
+        while let Some(node) = stack.pop() {
+            for c in self.connections.iter().filter(|c| c.enabled && c.input == node) {
+                if c.output == from {
+                    return true;
+                }
+                if !seen.contains(&c.output) {
+                    seen.push(c.output);
+                    stack.push(c.output);
+                }
+            }
+        }
+        false
+    }
+
+    /// Inserts a connection gene, keeping innovation order. The caller guarantees the
+    /// invariants (the mutation operators check them before calling).
+    pub fn insert_connection(&mut self, gene: ConnectionGene) {
+        let at = self.connections.partition_point(|c| c.innovation < gene.innovation);
+        debug_assert!(self.connections.get(at).is_none_or(|c| c.innovation != gene.innovation));
+        self.connections.insert(at, gene);
+    }
+
+    /// Inserts a node gene, keeping id order.
+    pub fn insert_node(&mut self, gene: NodeGene) {
+        let at = self.nodes.partition_point(|n| n.id < gene.id);
+        debug_assert!(self.nodes.get(at).is_none_or(|n| n.id != gene.id));
+        self.nodes.insert(at, gene);
+    }
+
+    /// Removes a hidden node and every connection gene touching it.
+    /// Returns false (and changes nothing) if the node is absent or not hidden.
+    pub fn remove_hidden_node(&mut self, id: NodeId) -> bool {
+        match self.node_index(id) {
+            Some(i) if self.nodes[i].kind == NodeKind::Hidden => {
+                self.nodes.remove(i);
+                self.connections.retain(|c| c.input != id && c.output != id);
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// Checks every structural invariant. `Ok` means the genome can be compiled and
+    /// evaluated safely.
+    pub fn validate(&self) -> Result<(), GenomeError> {
+        let io = (self.num_inputs + self.num_outputs) as usize;
+        let io_found = self.nodes.iter().filter(|n| n.kind != NodeKind::Hidden).count();
+        if self.nodes.len() < io || io_found != io {
+            return Err(GenomeError::Layout { inputs: self.num_inputs, outputs: self.num_outputs, found: io_found });
+        }
+        for (index, node) in self.nodes.iter().enumerate() {
+            let bad = |problem: String| Err(GenomeError::BadNode { index, problem });
+            let expected_kind = if node.id.0 < self.num_inputs {
+                NodeKind::Input
+            } else if (node.id.0 as usize) < io {
+                NodeKind::Output
+            } else {
+                NodeKind::Hidden
+            };
+            if index < io && node.id.0 as usize != index {
+                return bad(format!("expected node id {index}, found {}", node.id));
+            }
+            if index > 0 && self.nodes[index - 1].id >= node.id {
+                return bad(format!("node ids not strictly increasing at id {}", node.id));
+            }
+            if node.kind != expected_kind {
+                return bad(format!("node {} has kind {:?}, expected {:?}", node.id, node.kind, expected_kind));
+            }
+            if !node.bias.is_finite() {
+                return bad(format!("node {} has a non-finite bias {}", node.id, node.bias));
+            }
+        }
+        for (index, c) in self.connections.iter().enumerate() {
+            let bad = |problem: String| Err(GenomeError::BadConnection { index, innovation: c.innovation, problem });
+            if index > 0 && self.connections[index - 1].innovation >= c.innovation {
+                return bad("innovation numbers not strictly increasing".into());
+            }
+            let (Some(from), Some(to)) = (self.node(c.input), self.node(c.output)) else {
+                return bad(format!("refers to a missing node ({} -> {})", c.input, c.output));
+            };
+            if from.kind == NodeKind::Output {
+                return bad(format!("starts at output node {}", c.input));
+            }
+            if to.kind == NodeKind::Input {
+                return bad(format!("ends at input node {}", c.output));
+            }
+            if c.input == c.output {
+                return bad(format!("self loop on node {}", c.input));
+            }
+            if !c.weight.is_finite() {
+                return bad(format!("non-finite weight {}", c.weight));
+            }
+            if self.connections[..index].iter().any(|d| d.input == c.input && d.output == c.output) {
+                return bad(format!("duplicates an earlier gene {} -> {}", c.input, c.output));
+            }
+        }
+        if let Some(node) = self.find_cycle() {
+            return Err(GenomeError::Cycle(node));
+        }
+        Ok(())
+    }
+
+    /// A node on a cycle of enabled connections, if there is one (Kahn's algorithm).
+    fn find_cycle(&self) -> Option<NodeId> {
+        let n = self.nodes.len();
+        let mut indegree = vec![0usize; n];
+        let enabled: Vec<(usize, usize)> = self
+            .connections
+            .iter()
+            .filter(|c| c.enabled)
+            .filter_map(|c| Some((self.node_index(c.input)?, self.node_index(c.output)?)))
+            .collect();
+        for &(_, to) in &enabled {
+            indegree[to] += 1;
+        }
+        let mut ready: Vec<usize> = (0..n).filter(|&i| indegree[i] == 0).collect();
+        let mut done = 0;
+        while let Some(i) = ready.pop() {
+            done += 1;
+            for &(from, to) in &enabled {
+                if from == i {
+                    indegree[to] -= 1;
+                    if indegree[to] == 0 {
+                        ready.push(to);
+                    }
+                }
+            }
+        }
+        if done == n { None } else { (0..n).find(|&i| indegree[i] > 0).map(|i| self.nodes[i].id) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn conn(innovation: u64, a: u32, b: u32) -> ConnectionGene {
+        ConnectionGene { innovation, input: NodeId(a), output: NodeId(b), weight: 0.5, enabled: true }
+    }
+
+    fn with_hidden() -> Genome {
+        // 2 inputs (0, 1), 1 output (2), hidden 3.
+        let mut g = Genome::empty(2, 1, Activation::Sigmoid);
+        g.insert_node(NodeGene { id: NodeId(3), kind: NodeKind::Hidden, bias: 0.0, activation: Activation::Tanh });
+        g.insert_connection(conn(0, 0, 3));
+        g.insert_connection(conn(1, 3, 2));
+        g.insert_connection(conn(2, 1, 2));
+        g
+    }
+
+    #[test]
+    fn valid_genome_passes() {
+        assert_eq!(with_hidden().validate(), Ok(()));
+    }
+
+    #[test]
+    fn cycle_detection() {
+        let mut g = with_hidden();
+        g.insert_node(NodeGene { id: NodeId(4), kind: NodeKind::Hidden, bias: 0.0, activation: Activation::Tanh });
+        g.insert_connection(conn(3, 3, 4));
+        assert!(g.creates_cycle(NodeId(4), NodeId(3)));
+        assert!(!g.creates_cycle(NodeId(0), NodeId(4)));
+        assert!(g.creates_cycle(NodeId(3), NodeId(3)));
+        g.insert_connection(conn(4, 4, 3));
+        assert!(matches!(g.validate(), Err(GenomeError::Cycle(_))));
+        // A disabled gene does not close the cycle.
+        let last = g.connections.len() - 1;
+        g.connections[last].enabled = false;
+        assert_eq!(g.validate(), Ok(()));
+    }
+
+    #[test]
+    fn corrupt_genomes_are_named() {
+        let mut g = with_hidden();
+        g.connections[0].output = NodeId(9);
+        let err = g.validate().unwrap_err().to_string();
+        assert!(err.contains("connections[0]") && err.contains("missing node"), "{err}");
+
+        let mut g = with_hidden();
+        g.insert_connection(conn(7, 0, 3));
+        assert!(g.validate().unwrap_err().to_string().contains("duplicates"));
+
+        let mut g = with_hidden();
+        g.connections[1].weight = f64::NAN;
+        assert!(g.validate().unwrap_err().to_string().contains("non-finite weight"));
+
+        let mut g = with_hidden();
+        g.insert_connection(conn(8, 2, 3));
+        assert!(g.validate().unwrap_err().to_string().contains("starts at output"));
+
+        let mut g = with_hidden();
+        g.nodes.remove(2);
+        assert!(matches!(g.validate(), Err(GenomeError::Layout { .. })));
+    }
+
+    #[test]
+    fn removing_a_node_removes_its_genes() {
+        let mut g = with_hidden();
+        assert!(!g.remove_hidden_node(NodeId(0)));
+        assert!(g.remove_hidden_node(NodeId(3)));
+        assert_eq!(g.connections.len(), 1);
+        assert_eq!(g.validate(), Ok(()));
+    }
+}

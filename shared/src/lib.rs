@@ -1,0 +1,29 @@
+//! What the coordinator and the workers agree on.
+//!
+//! Everything here is pure, synchronous and deterministic: no I/O, no threads, no
+//! physics. Both sides of the wire depend on this crate; it depends on neither.
+//!
+//! | module | concept |
+//! |---|---|
+//! | [`activation`] | node activation functions (`2*tanh`, steepened sigmoid, ...) |
+//! | [`genome`] | node and connection genes, structural invariants (acyclic, no dangling ids) |
+//! | [`innovation`] | the per-experiment registry giving one innovation number / node id per structural change |
+//! | [`phenotype`] | a genome compiled once into a flat, allocation-free feed-forward evaluator |
+//! | [`seed`] | portable seed derivation: (experiment seed, generation, genome id) -> episode seed |
+//! | [`task`] | the task trait every evaluator implements, and its result type |
+//! | [`xor`], [`double_pole`] | the NEAT validation tasks of the 2002 paper |
+
+pub mod activation;
+pub mod double_pole;
+pub mod genome;
+pub mod innovation;
+pub mod phenotype;
+pub mod seed;
+pub mod task;
+pub mod xor;
+
+pub use activation::Activation;
+pub use genome::{ConnectionGene, Genome, GenomeError, NodeGene, NodeId, NodeKind};
+pub use innovation::InnovationRegistry;
+pub use phenotype::Network;
+pub use task::{Evaluation, Task};

@@ -1,0 +1,236 @@
+//! A genome compiled once into a flat feed-forward evaluator.
+//!
+//! Compilation validates the genome, drops nodes that cannot influence an output, orders
+//! the rest topologically (ties broken by node id, so the order is canonical) and lays
+//! out every node's incoming weights contiguously. [`Network::activate`] then walks two
+//! flat arrays and never allocates: the biped calls it at every control step.
+
+use crate::activation::Activation;
+use crate::genome::{Genome, GenomeError};
+
+/// One computed node: `value[slot] = activation(bias + sum(weights[e] * value[sources[e]]))`
+/// over `e` in `first_edge .. first_edge + edge_count`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CompiledNode {
+    /// The node's id in the genome (for drawings and exports).
+    pub node_id: u32,
+    /// Index of this node's value in the value buffer.
+    pub slot: u32,
+    pub bias: f64,
+    pub activation: Activation,
+    pub first_edge: u32,
+    pub edge_count: u32,
+}
+
+/// An allocation-free evaluator for one genome.
+#[derive(Debug, Clone)]
+pub struct Network {
+    num_inputs: usize,
+    nodes: Vec<CompiledNode>,
+    sources: Vec<u32>,
+    weights: Vec<f64>,
+    output_slots: Vec<u32>,
+    values: Vec<f64>,
+}
+
+impl Network {
+    /// Compiles a genome, refusing one that breaks an invariant.
+    pub fn compile(genome: &Genome) -> Result<Network, GenomeError> {
+        genome.validate()?;
+        let n = genome.nodes.len();
+        let num_inputs = genome.num_inputs as usize;
+        let index = |id| genome.node_index(id).expect("validated genome");
+        let enabled: Vec<(usize, usize, f64)> = genome
+            .connections
+            .iter()
+            .filter(|c| c.enabled)
+            .map(|c| (index(c.input), index(c.output), c.weight))
+            .collect();
+
+        // Nodes that reach an output, found backwards from the outputs.
+        let mut needed = vec![false; n];
+        let mut stack: Vec<usize> = genome.output_ids().map(index).collect();
+        for &o in &stack {
+            needed[o] = true;
+        }
+        while let Some(node) = stack.pop() {
+            for &(from, to, _) in &enabled {
+                if to == node && !needed[from] {
+                    needed[from] = true;
+                    stack.push(from);
+                }
+            }
+        }
+
+        // Kahn's algorithm over the needed non-input nodes, lowest index first.
+        let mut indegree = vec![0usize; n];
+        for &(from, to, _) in &enabled {
+            if needed[from] && needed[to] {
+                indegree[to] += 1;
+            }
+        }
+        let mut ready: std::collections::BTreeSet<usize> =
+            (num_inputs..n).filter(|&i| needed[i] && indegree[i] == 0).collect();
+        // Inputs are always available: release their edges first.
+        for i in 0..num_inputs {
+            for &(from, to, _) in &enabled {
+                if from == i && needed[to] {
+                    indegree[to] -= 1;
+                    if indegree[to] == 0 {
+                        ready.insert(to);
+                    }
+                }
+            }
+        }
+        let mut slot_of = vec![u32::MAX; n];
+        for (i, slot) in slot_of.iter_mut().enumerate().take(num_inputs) {
+            *slot = i as u32;
+        }
+        let mut order = Vec::new();
+        while let Some(i) = ready.pop_first() {
+            slot_of[i] = (num_inputs + order.len()) as u32;
+            order.push(i);
+            for &(from, to, _) in &enabled {
+                if from == i && needed[to] {
+                    indegree[to] -= 1;
+                    if indegree[to] == 0 {
+                        ready.insert(to);
+                    }
+                }
+            }
+        }
+
+        let mut nodes = Vec::with_capacity(order.len());
+        let mut sources = Vec::new();
+        let mut weights = Vec::new();
+        for &i in &order {
+            let first_edge = sources.len() as u32;
+            for &(from, to, w) in &enabled {
+                if to == i && needed[from] {
+                    sources.push(slot_of[from]);
+                    weights.push(w);
+                }
+            }
+            let gene = &genome.nodes[i];
+            nodes.push(CompiledNode {
+                node_id: gene.id.0,
+                slot: slot_of[i],
+                bias: gene.bias,
+                activation: gene.activation,
+                first_edge,
+                edge_count: sources.len() as u32 - first_edge,
+            });
+        }
+        let output_slots = genome.output_ids().map(|id| slot_of[index(id)]).collect();
+        Ok(Network { num_inputs, values: vec![0.0; num_inputs + order.len()], nodes, sources, weights, output_slots })
+    }
+
+    /// Number of inputs the network reads.
+    pub fn num_inputs(&self) -> usize {
+        self.num_inputs
+    }
+
+    /// Number of outputs the network writes.
+    pub fn num_outputs(&self) -> usize {
+        self.output_slots.len()
+    }
+
+    /// The computed nodes in evaluation order (for exports and drawings).
+    pub fn nodes(&self) -> &[CompiledNode] {
+        &self.nodes
+    }
+
+    /// Source slot of every edge, grouped by target node.
+    pub fn sources(&self) -> &[u32] {
+        &self.sources
+    }
+
+    /// Weight of every edge, aligned with [`Network::sources`].
+    pub fn weights(&self) -> &[f64] {
+        &self.weights
+    }
+
+    /// Value slot of each output, in output order.
+    pub fn output_slots(&self) -> &[u32] {
+        &self.output_slots
+    }
+
+    /// Computes the outputs from the inputs. Panics if a slice has the wrong length
+    /// (a programming error: tasks know their sizes).
+    #[inline]
+    pub fn activate(&mut self, inputs: &[f64], outputs: &mut [f64]) {
+        assert_eq!(inputs.len(), self.num_inputs, "network input count");
+        assert_eq!(outputs.len(), self.output_slots.len(), "network output count");
+        self.values[..self.num_inputs].copy_from_slice(inputs);
+        for node in &self.nodes {
+            let start = node.first_edge as usize;
+            let end = start + node.edge_count as usize;
+            let mut sum = node.bias;
+            for (&s, &w) in self.sources[start..end].iter().zip(&self.weights[start..end]) {
+                sum += w * self.values[s as usize];
+            }
+            self.values[node.slot as usize] = node.activation.apply(sum);
+        }
+        for (out, &slot) in outputs.iter_mut().zip(&self.output_slots) {
+            *out = self.values[slot as usize];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::genome::{ConnectionGene, NodeGene, NodeId, NodeKind};
+
+    fn conn(innovation: u64, a: u32, b: u32, weight: f64) -> ConnectionGene {
+        ConnectionGene { innovation, input: NodeId(a), output: NodeId(b), weight, enabled: true }
+    }
+
+    #[test]
+    fn hand_computed_network() {
+        // in0, in1 -> hidden 3 -> out 2, plus in1 -> out 2 directly.
+        let mut g = Genome::empty(2, 1, Activation::Identity);
+        g.insert_node(NodeGene { id: NodeId(3), kind: NodeKind::Hidden, bias: 0.5, activation: Activation::Relu });
+        g.insert_connection(conn(0, 0, 3, 2.0));
+        g.insert_connection(conn(1, 1, 3, -1.0));
+        g.insert_connection(conn(2, 3, 2, 3.0));
+        g.insert_connection(conn(3, 1, 2, 0.25));
+        let mut net = Network::compile(&g).unwrap();
+        let mut out = [0.0];
+        net.activate(&[1.0, 2.0], &mut out);
+        // hidden = relu(0.5 + 2 - 2) = 0.5; out = 3 * 0.5 + 0.25 * 2 = 2.0
+        assert_eq!(out[0], 2.0);
+        net.activate(&[0.0, 4.0], &mut out);
+        // hidden = relu(0.5 - 4) = 0; out = 1.0
+        assert_eq!(out[0], 1.0);
+    }
+
+    #[test]
+    fn disabled_genes_and_dead_ends_are_ignored() {
+        let mut g = Genome::empty(1, 1, Activation::Identity);
+        g.insert_node(NodeGene { id: NodeId(2), kind: NodeKind::Hidden, bias: 0.0, activation: Activation::Identity });
+        g.insert_connection(conn(0, 0, 1, 1.0));
+        let mut disabled = conn(1, 0, 2, 5.0);
+        disabled.enabled = false;
+        g.insert_connection(disabled);
+        let net = Network::compile(&g).unwrap();
+        assert_eq!(net.nodes().len(), 1, "the hidden node reaches no output");
+    }
+
+    #[test]
+    fn unconnected_output_is_activation_of_bias() {
+        let mut g = Genome::empty(2, 1, Activation::TwoTanh);
+        g.nodes[2].bias = 0.0;
+        let mut net = Network::compile(&g).unwrap();
+        let mut out = [9.0];
+        net.activate(&[1.0, 1.0], &mut out);
+        assert_eq!(out[0], 0.0, "the reference: a node with no input is 0");
+    }
+
+    #[test]
+    fn corrupt_genome_is_refused() {
+        let mut g = Genome::empty(1, 1, Activation::Identity);
+        g.insert_connection(conn(0, 0, 7, 1.0));
+        assert!(Network::compile(&g).is_err());
+    }
+}

@@ -1,0 +1,1 @@
+//! The worker: a stateless evaluator.
