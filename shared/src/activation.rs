@@ -47,6 +47,26 @@ impl Activation {
         }
     }
 
+    /// The open interval of the function's values, for the bounded ones. Tasks that
+    /// want an output in [0, 1] rescale it from this range.
+    pub fn range(self) -> Option<(f64, f64)> {
+        match self {
+            Activation::TwoTanh => Some((-2.0, 2.0)),
+            Activation::SteepSigmoid | Activation::Sigmoid => Some((0.0, 1.0)),
+            Activation::Tanh => Some((-1.0, 1.0)),
+            Activation::Relu | Activation::Identity => None,
+        }
+    }
+
+    /// Maps a value from the function's range onto [0, 1] (clamped; unbounded functions
+    /// are clamped only). A NaN stays NaN.
+    pub fn to_unit(self, value: f64) -> f64 {
+        match self.range() {
+            Some((lo, hi)) => ((value - lo) / (hi - lo)).clamp(0.0, 1.0),
+            None => value.clamp(0.0, 1.0),
+        }
+    }
+
     /// The name used in config files and exports.
     pub fn name(self) -> &'static str {
         match self {

@@ -4,8 +4,10 @@
 //! `NEAT-BENCHMARKS.md`): RK4 with tau = 0.01 s, two integration steps per network
 //! activation, failure at |x| > 2.4 m or either pole past 36 degrees. The start angle of
 //! the long pole is 0.07 rad (about 4 degrees), the harder of the two published set-ups.
-//! The single output (clamped to [0, 1]) is the force `(out - 0.5) * 20` N.
+//! The single output, read on [0, 1] (rescaled from the output activation's range), is
+//! the force `(out - 0.5) * 20` N.
 
+use crate::activation::Activation;
 use crate::phenotype::Network;
 use crate::task::{Evaluation, Task};
 
@@ -101,6 +103,8 @@ impl CartPoles {
 pub struct DoublePole {
     /// Whether the network sees the velocities (DPV) or not (DPNV).
     pub velocities: bool,
+    /// The output node's activation, whose range is mapped onto [0, 1].
+    pub output_activation: Activation,
 }
 
 impl DoublePole {
@@ -115,7 +119,7 @@ impl DoublePole {
         while steps < max_steps {
             poles.observe(self.velocities, input);
             network.activate(input, &mut out);
-            if !poles.step(out[0]) {
+            if !poles.step(self.output_activation.to_unit(out[0])) {
                 break;
             }
             let s = &poles.state;
@@ -204,18 +208,20 @@ impl Task for DoublePole {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Activation;
     use crate::genome::Genome;
+
+    const DPV: DoublePole = DoublePole { velocities: true, output_activation: Activation::SteepSigmoid };
+    const DPNV: DoublePole = DoublePole { velocities: false, output_activation: Activation::SteepSigmoid };
 
     #[test]
     fn doing_nothing_fails_quickly() {
         // Constant output 0.5: no force, the long pole falls from 4 degrees.
         let mut net = Network::compile(&Genome::empty(7, 1, Activation::Identity)).unwrap();
         let mut net_out = Network::compile(&Genome::empty(7, 1, Activation::SteepSigmoid)).unwrap();
-        let e = DoublePole { velocities: true }.evaluate(&mut net_out, 0);
+        let e = DPV.evaluate(&mut net_out, 0);
         assert!(e.fitness > 10.0 && e.fitness < 500.0, "{}", e.fitness);
         assert!(!e.solved);
-        let e0 = DoublePole { velocities: true }.evaluate(&mut net, 0);
+        let e0 = DPV.evaluate(&mut net, 0);
         assert!(e0.fitness < 500.0);
     }
 
@@ -236,7 +242,7 @@ mod tests {
     #[test]
     fn dpnv_fitness_rewards_survival() {
         let mut net = Network::compile(&Genome::empty(4, 1, Activation::SteepSigmoid)).unwrap();
-        let e = DoublePole { velocities: false }.evaluate(&mut net, 0);
+        let e = DPNV.evaluate(&mut net, 0);
         assert!(e.fitness > 0.0 && e.fitness < 0.1);
     }
 }

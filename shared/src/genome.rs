@@ -237,8 +237,18 @@ impl Genome {
             if !c.weight.is_finite() {
                 return bad(format!("non-finite weight {}", c.weight));
             }
-            if self.connections[..index].iter().any(|d| d.input == c.input && d.output == c.output) {
-                return bad(format!("duplicates an earlier gene {} -> {}", c.input, c.output));
+        }
+        let mut pairs: Vec<(NodeId, NodeId, usize)> =
+            self.connections.iter().enumerate().map(|(i, c)| (c.input, c.output, i)).collect();
+        pairs.sort_unstable();
+        for w in pairs.windows(2) {
+            if (w[0].0, w[0].1) == (w[1].0, w[1].1) {
+                let index = w[0].2.max(w[1].2);
+                return Err(GenomeError::BadConnection {
+                    index,
+                    innovation: self.connections[index].innovation,
+                    problem: format!("duplicates an earlier gene {} -> {}", w[0].0, w[0].1),
+                });
             }
         }
         if let Some(node) = self.find_cycle() {
@@ -247,33 +257,65 @@ impl Genome {
         Ok(())
     }
 
-    /// A node on a cycle of enabled connections, if there is one (Kahn's algorithm).
-    fn find_cycle(&self) -> Option<NodeId> {
+    /// Enabled genes as `(from index, to index)` pairs in node-index space, grouped by
+    /// target: returns `(offsets, sources)` where the sources of node `i` are
+    /// `sources[offsets[i]..offsets[i + 1]]`, in innovation order. Genes that refer to a
+    /// missing node are skipped (`validate` reports them).
+    pub fn incoming_enabled(&self) -> (Vec<u32>, Vec<(u32, f64)>) {
         let n = self.nodes.len();
-        let mut indegree = vec![0usize; n];
-        let enabled: Vec<(usize, usize)> = self
-            .connections
-            .iter()
-            .filter(|c| c.enabled)
-            .filter_map(|c| Some((self.node_index(c.input)?, self.node_index(c.output)?)))
-            .collect();
-        for &(_, to) in &enabled {
-            indegree[to] += 1;
+        let mut offsets = vec![0u32; n + 1];
+        let mut pairs = Vec::with_capacity(self.connections.len());
+        for c in self.connections.iter().filter(|c| c.enabled) {
+            if let (Some(a), Some(b)) = (self.node_index(c.input), self.node_index(c.output)) {
+                pairs.push((a as u32, b as u32, c.weight));
+                offsets[b + 1] += 1;
+            }
         }
-        let mut ready: Vec<usize> = (0..n).filter(|&i| indegree[i] == 0).collect();
-        let mut done = 0;
-        while let Some(i) = ready.pop() {
-            done += 1;
-            for &(from, to) in &enabled {
-                if from == i {
-                    indegree[to] -= 1;
-                    if indegree[to] == 0 {
-                        ready.push(to);
+        for i in 0..n {
+            offsets[i + 1] += offsets[i];
+        }
+        let mut fill = offsets.clone();
+        let mut sources = vec![(0u32, 0.0f64); pairs.len()];
+        for (a, b, w) in pairs {
+            let at = &mut fill[b as usize];
+            sources[*at as usize] = (a, w);
+            *at += 1;
+        }
+        (offsets, sources)
+    }
+
+    /// A node on a cycle of enabled connections, if there is one (iterative DFS).
+    fn find_cycle(&self) -> Option<NodeId> {
+        let (offsets, sources) = self.incoming_enabled();
+        let n = self.nodes.len();
+        // 0: unvisited, 1: on the DFS stack, 2: done.
+        let mut state = vec![0u8; n];
+        let mut stack: Vec<(u32, u32)> = Vec::new();
+        for root in 0..n {
+            if state[root] != 0 {
+                continue;
+            }
+            state[root] = 1;
+            stack.push((root as u32, offsets[root]));
+            while let Some(&mut (node, ref mut next)) = stack.last_mut() {
+                if *next < offsets[node as usize + 1] {
+                    let (src, _) = sources[*next as usize];
+                    *next += 1;
+                    match state[src as usize] {
+                        0 => {
+                            state[src as usize] = 1;
+                            stack.push((src, offsets[src as usize]));
+                        }
+                        1 => return Some(self.nodes[src as usize].id),
+                        _ => {}
                     }
+                } else {
+                    state[node as usize] = 2;
+                    stack.pop();
                 }
             }
         }
-        if done == n { None } else { (0..n).find(|&i| indegree[i] > 0).map(|i| self.nodes[i].id) }
+        None
     }
 }
 

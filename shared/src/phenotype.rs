@@ -1,7 +1,8 @@
 //! A genome compiled once into a flat feed-forward evaluator.
 //!
 //! Compilation validates the genome, drops nodes that cannot influence an output, orders
-//! the rest topologically (ties broken by node id, so the order is canonical) and lays
+//! the rest topologically (a depth-first post-order from the outputs, so the order is a
+//! function of the genome alone) and lays
 //! out every node's incoming weights contiguously. [`Network::activate`] then walks two
 //! flat arrays and never allocates: the biped calls it at every control step.
 
@@ -39,77 +40,49 @@ impl Network {
         genome.validate()?;
         let n = genome.nodes.len();
         let num_inputs = genome.num_inputs as usize;
-        let index = |id| genome.node_index(id).expect("validated genome");
-        let enabled: Vec<(usize, usize, f64)> = genome
-            .connections
-            .iter()
-            .filter(|c| c.enabled)
-            .map(|c| (index(c.input), index(c.output), c.weight))
-            .collect();
+        let (offsets, incoming) = genome.incoming_enabled();
 
-        // Nodes that reach an output, found backwards from the outputs.
-        let mut needed = vec![false; n];
-        let mut stack: Vec<usize> = genome.output_ids().map(index).collect();
-        for &o in &stack {
-            needed[o] = true;
-        }
-        while let Some(node) = stack.pop() {
-            for &(from, to, _) in &enabled {
-                if to == node && !needed[from] {
-                    needed[from] = true;
-                    stack.push(from);
-                }
-            }
-        }
-
-        // Kahn's algorithm over the needed non-input nodes, lowest index first.
-        let mut indegree = vec![0usize; n];
-        for &(from, to, _) in &enabled {
-            if needed[from] && needed[to] {
-                indegree[to] += 1;
-            }
-        }
-        let mut ready: std::collections::BTreeSet<usize> =
-            (num_inputs..n).filter(|&i| needed[i] && indegree[i] == 0).collect();
-        // Inputs are always available: release their edges first.
-        for i in 0..num_inputs {
-            for &(from, to, _) in &enabled {
-                if from == i && needed[to] {
-                    indegree[to] -= 1;
-                    if indegree[to] == 0 {
-                        ready.insert(to);
-                    }
-                }
-            }
-        }
+        // Depth-first from each output along incoming genes: the post-order lists every
+        // node that can influence an output after all of its sources, and nothing else.
+        // The genome is acyclic (validated), so no node is met while on the stack.
         let mut slot_of = vec![u32::MAX; n];
         for (i, slot) in slot_of.iter_mut().enumerate().take(num_inputs) {
             *slot = i as u32;
         }
-        let mut order = Vec::new();
-        while let Some(i) = ready.pop_first() {
-            slot_of[i] = (num_inputs + order.len()) as u32;
-            order.push(i);
-            for &(from, to, _) in &enabled {
-                if from == i && needed[to] {
-                    indegree[to] -= 1;
-                    if indegree[to] == 0 {
-                        ready.insert(to);
+        let mut order: Vec<usize> = Vec::new();
+        let mut stack: Vec<(usize, u32)> = Vec::new();
+        let mut visited = vec![false; n];
+        visited[..num_inputs].fill(true);
+        for out in num_inputs..num_inputs + genome.num_outputs as usize {
+            if visited[out] {
+                continue;
+            }
+            visited[out] = true;
+            stack.push((out, offsets[out]));
+            while let Some(&mut (node, ref mut next)) = stack.last_mut() {
+                if *next < offsets[node + 1] {
+                    let src = incoming[*next as usize].0 as usize;
+                    *next += 1;
+                    if !visited[src] {
+                        visited[src] = true;
+                        stack.push((src, offsets[src]));
                     }
+                } else {
+                    slot_of[node] = (num_inputs + order.len()) as u32;
+                    order.push(node);
+                    stack.pop();
                 }
             }
         }
 
         let mut nodes = Vec::with_capacity(order.len());
-        let mut sources = Vec::new();
-        let mut weights = Vec::new();
+        let mut sources = Vec::with_capacity(incoming.len());
+        let mut weights = Vec::with_capacity(incoming.len());
         for &i in &order {
             let first_edge = sources.len() as u32;
-            for &(from, to, w) in &enabled {
-                if to == i && needed[from] {
-                    sources.push(slot_of[from]);
-                    weights.push(w);
-                }
+            for &(src, w) in &incoming[offsets[i] as usize..offsets[i + 1] as usize] {
+                sources.push(slot_of[src as usize]);
+                weights.push(w);
             }
             let gene = &genome.nodes[i];
             nodes.push(CompiledNode {
@@ -121,7 +94,7 @@ impl Network {
                 edge_count: sources.len() as u32 - first_edge,
             });
         }
-        let output_slots = genome.output_ids().map(|id| slot_of[index(id)]).collect();
+        let output_slots = (num_inputs..num_inputs + genome.num_outputs as usize).map(|o| slot_of[o]).collect();
         Ok(Network { num_inputs, values: vec![0.0; num_inputs + order.len()], nodes, sources, weights, output_slots })
     }
 

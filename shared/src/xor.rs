@@ -1,14 +1,20 @@
 //! XOR, the first benchmark of the 2002 NEAT paper.
 //!
-//! Inputs `(a, b, bias = 1)`, one output; fitness `(4 - sum |out - target|)^2`, 16 at
-//! best; solved when every output is on the right side of 0.5.
+//! Inputs `(a, b, bias = 1)`, one output read on [0, 1] (rescaled from the output
+//! activation's range, so the reference's `2*tanh` is judged like a sigmoid); fitness
+//! `(4 - sum |out - target|)^2`, 16 at best; solved when every output is on the right
+//! side of 0.5.
 
+use crate::activation::Activation;
 use crate::phenotype::Network;
 use crate::task::{Evaluation, Task};
 
 /// The XOR task.
-#[derive(Debug, Clone, Default)]
-pub struct Xor;
+#[derive(Debug, Clone)]
+pub struct Xor {
+    /// The output node's activation, whose range is mapped onto [0, 1].
+    pub output_activation: Activation,
+}
 
 const CASES: [([f64; 3], f64); 4] =
     [([0.0, 0.0, 1.0], 0.0), ([0.0, 1.0, 1.0], 1.0), ([1.0, 0.0, 1.0], 1.0), ([1.0, 1.0, 1.0], 0.0)];
@@ -32,9 +38,9 @@ impl Task for Xor {
         let mut out = [0.0];
         for (inputs, target) in CASES {
             network.activate(&inputs, &mut out);
-            // A NaN output counts as the worst answer, never as a NaN fitness.
-            let o = if out[0].is_finite() { out[0] } else { 1.0 - target };
-            error += (o - target).abs().min(1.0);
+            // A NaN is the worst answer, never a NaN fitness.
+            let o = if out[0].is_finite() { self.output_activation.to_unit(out[0]) } else { 1.0 - target };
+            error += (o - target).abs();
             solved &= (o > 0.5) == (target > 0.5);
         }
         Evaluation::new((4.0 - error).powi(2), solved).with("error", error)
@@ -44,8 +50,9 @@ impl Task for Xor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Activation;
     use crate::genome::{ConnectionGene, Genome, NodeGene, NodeId, NodeKind};
+
+    const XOR: Xor = Xor { output_activation: Activation::SteepSigmoid };
 
     fn conn(innovation: u64, a: u32, b: u32, weight: f64) -> ConnectionGene {
         ConnectionGene { innovation, input: NodeId(a), output: NodeId(b), weight, enabled: true }
@@ -73,7 +80,7 @@ mod tests {
         g.insert_connection(conn(7, 5, 3, -20.0));
         g.insert_connection(conn(8, 2, 3, -5.0));
         let mut net = Network::compile(&g).unwrap();
-        let e = Xor.evaluate(&mut net, 0);
+        let e = XOR.evaluate(&mut net, 0);
         assert!(e.solved);
         assert!(e.fitness > 15.9, "{}", e.fitness);
     }
@@ -81,8 +88,12 @@ mod tests {
     #[test]
     fn a_constant_network_is_not() {
         let mut net = Network::compile(&Genome::empty(3, 1, Activation::SteepSigmoid)).unwrap();
-        let e = Xor.evaluate(&mut net, 0);
+        let e = XOR.evaluate(&mut net, 0);
         assert!(!e.solved);
         assert_eq!(e.fitness, 4.0, "output 0.5 everywhere: error 2, fitness (4-2)^2");
+        // 2*tanh(0) = 0 is the middle of (-2, 2): read as 0.5 too.
+        let mut net = Network::compile(&Genome::empty(3, 1, Activation::TwoTanh)).unwrap();
+        let e = Xor { output_activation: Activation::TwoTanh }.evaluate(&mut net, 0);
+        assert_eq!(e.fitness, 4.0);
     }
 }

@@ -144,6 +144,10 @@ pub struct NeatConfig {
     pub disjoint_coefficient: f64,
     /// `c3`: weight of the mean absolute weight difference of matching genes.
     pub weight_coefficient: f64,
+    /// `E` and `D` are divided by the larger genome's gene count `N`, except that `N` is
+    /// taken as 1 while that genome has fewer genes than this (the 2002 paper: 20; the
+    /// reference always divides: 0).
+    pub normalize_min_genes: usize,
     /// `delta_t` (canonical) / `delta_max` (reference): the species radius.
     pub compatibility_threshold: f64,
     /// How a genome is matched against a species.
@@ -237,6 +241,7 @@ impl NeatConfig {
                 excess_coefficient: 1.5,
                 disjoint_coefficient: 1.5,
                 weight_coefficient: 0.4,
+                normalize_min_genes: 0,
                 compatibility_threshold: 0.25,
                 speciation: SpeciationRule::AllMembers,
                 reproduction: ReproductionScheme::Reference,
@@ -272,7 +277,7 @@ impl NeatConfig {
                 perturb_fraction: 0.5,
                 weight_mutate_prob: 0.8,
                 weight_perturb_prob: 0.9,
-                weight_perturb_power: 2.5,
+                weight_perturb_power: 4.0,
                 weight_replace_range: 2.5,
                 bias_mutate_prob: 0.0,
                 bias_perturb_power: 0.5,
@@ -285,6 +290,7 @@ impl NeatConfig {
                 excess_coefficient: 1.0,
                 disjoint_coefficient: 1.0,
                 weight_coefficient: 0.4,
+                normalize_min_genes: 20,
                 compatibility_threshold: 3.0,
                 speciation: SpeciationRule::Representative,
                 reproduction: ReproductionScheme::Canonical,
@@ -411,6 +417,7 @@ impl NeatConfig {
         non_negative("excess_coefficient", self.excess_coefficient, 1.0e3)?;
         non_negative("disjoint_coefficient", self.disjoint_coefficient, 1.0e3)?;
         non_negative("weight_coefficient", self.weight_coefficient, 1.0e3)?;
+        count("normalize_min_genes", self.normalize_min_genes, 0, 1_000_000)?;
         non_negative("compatibility_threshold", self.compatibility_threshold, 1.0e6)?;
         count("min_offspring", self.min_offspring, 0, 10_000)?;
         count("max_offspring", self.max_offspring, 1, 10_000)?;

@@ -4,7 +4,8 @@
 //! past the other genome's last innovation, `D` the other unmatched genes, `W` is the mean
 //! absolute weight difference of matching genes (0 when nothing matches: the reference
 //! divided by zero there), and `N` is the larger genome's gene count (at least 1) for both
-//! `E` and `D` (the reference used two different `N`s).
+//! `E` and `D` (the reference used two different `N`s); the paper's `N = 1` for small
+//! genomes is `normalize_min_genes`.
 
 use super::config::NeatConfig;
 use neatwalk_shared::Genome;
@@ -34,7 +35,8 @@ pub fn distance(a: &Genome, b: &Genome, config: &NeatConfig) -> f64 {
         }
     }
     let excess = (ga.len() - i) + (gb.len() - j);
-    let n = ga.len().max(gb.len()).max(1) as f64;
+    let larger = ga.len().max(gb.len());
+    let n = if larger < config.normalize_min_genes { 1.0 } else { larger.max(1) as f64 };
     let w = if matching > 0 { weight_diff / matching as f64 } else { 0.0 };
     config.excess_coefficient * excess as f64 / n
         + config.disjoint_coefficient * disjoint as f64 / n
@@ -68,6 +70,7 @@ mod tests {
         config.excess_coefficient = 1.0;
         config.disjoint_coefficient = 2.0;
         config.weight_coefficient = 0.5;
+        config.normalize_min_genes = 0;
         let a = genome(&[(0, 1.0), (1, 1.0), (3, 0.0), (7, 0.0), (8, 0.0)]);
         let b = genome(&[(0, 0.0), (1, 1.0), (2, 0.0), (3, 0.0)]);
         // matching 0, 1, 3 (|diff| 1, 0, 0 -> W = 1/3); disjoint: 2 (b); excess: 7, 8 (a).
@@ -75,6 +78,10 @@ mod tests {
         let expected = 1.0 * 2.0 / 5.0 + 2.0 * 1.0 / 5.0 + 0.5 / 3.0;
         assert!((d - expected).abs() < 1e-12, "{d} vs {expected}");
         assert!((distance(&b, &a, &config) - d).abs() < 1e-15);
+        // The paper's small-genome rule: N = 1 below 20 genes.
+        config.normalize_min_genes = 20;
+        let small = 1.0 * 2.0 + 2.0 * 1.0 + 0.5 / 3.0;
+        assert!((distance(&a, &b, &config) - small).abs() < 1e-12);
     }
 
     #[test]

@@ -22,8 +22,9 @@ pub struct Species {
     pub representative: Genome,
     /// Indices into the current generation's members.
     pub members: Vec<usize>,
-    /// Best score (internal, larger is better) any member ever reached.
-    pub best_score: f64,
+    /// Best score (internal, larger is better) any member ever reached; `None` before
+    /// the species' first evaluation (an infinity would not survive JSON).
+    pub best_score: Option<f64>,
     /// Generation in which `best_score` last improved.
     pub last_improved: u64,
 }
@@ -55,7 +56,7 @@ pub fn speciate(
                     created: generation,
                     representative: (*genome).clone(),
                     members: vec![index],
-                    best_score: f64::NEG_INFINITY,
+                    best_score: None,
                     last_improved: generation,
                 });
                 *next_species_id += 1;

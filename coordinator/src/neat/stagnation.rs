@@ -7,8 +7,8 @@ use super::species::Species;
 pub fn update(species: &mut [Species], scores: &[f64], generation: u64) {
     for s in species.iter_mut() {
         let best = s.members.iter().map(|&m| scores[m]).fold(f64::NEG_INFINITY, f64::max);
-        if best > s.best_score {
-            s.best_score = best;
+        if s.best_score.is_none_or(|b| best > b) {
+            s.best_score = Some(best);
             s.last_improved = generation;
         }
     }
@@ -41,7 +41,7 @@ mod tests {
             created: 0,
             representative: Genome::empty(1, 1, Activation::Sigmoid),
             members,
-            best_score: f64::NEG_INFINITY,
+            best_score: None,
             last_improved: 0,
         }
     }

@@ -1,0 +1,214 @@
+//! The `neat-bench` benchmark: seeded NEAT runs on the validation tasks, and the engine's
+//! own overhead per generation.
+
+use crate::local::evaluate_generation;
+use crate::neat::{NeatConfig, Population, Preset};
+use neatwalk_shared::double_pole::DoublePole;
+use neatwalk_shared::xor::Xor;
+use neatwalk_shared::{Activation, Network, Task};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+/// The outcome of one seeded run.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RunOutcome {
+    pub seed: u64,
+    pub solved: bool,
+    pub evaluations: u64,
+    pub generations: u64,
+    pub hidden_nodes: usize,
+    pub enabled_connections: usize,
+    pub generalisation: Option<f64>,
+    pub wall_ms: f64,
+}
+
+/// A validation task by name, reading its output on the range of `output_activation`.
+pub fn validation_task(name: &str, output_activation: Activation) -> Option<Box<dyn Task>> {
+    match name {
+        "xor" => Some(Box::new(Xor { output_activation })),
+        "dpv" => Some(Box::new(DoublePole { velocities: true, output_activation })),
+        "dpnv" => Some(Box::new(DoublePole { velocities: false, output_activation })),
+        _ => None,
+    }
+}
+
+/// The paper's settings for a task on top of a preset (DPNV: population 1,000,
+/// c3 = 3.0, delta_t = 4.0, as NEAT-BENCHMARKS.md gives them).
+pub fn paper_config(task: &str, preset: Preset) -> NeatConfig {
+    let mut c = NeatConfig::preset(preset);
+    if task == "dpnv" && preset == Preset::Canonical {
+        c.population_size = 1000;
+        c.weight_coefficient = 3.0;
+        c.compatibility_threshold = 4.0;
+    }
+    c
+}
+
+/// Runs NEAT on `task` until a verified solution or `max_evaluations`.
+pub fn run_once(task: &dyn Task, config: &NeatConfig, seed: u64, max_evaluations: u64) -> RunOutcome {
+    let start = Instant::now();
+    let inputs = task.input_names().len() as u32;
+    let outputs = task.output_names().len() as u32;
+    let mut population = Population::new(config.clone(), inputs, outputs, seed);
+    let mut evaluations = 0u64;
+    loop {
+        let results = evaluate_generation(&mut population, task, 1);
+        evaluations += results.len() as u64;
+        // The fittest member that claims a solution is verified (DPNV: 100,000 steps and
+        // the 625-start generalisation test).
+        let candidate = results
+            .iter()
+            .filter(|(_, e)| e.solved)
+            .max_by(|a, b| a.1.fitness.total_cmp(&b.1.fitness).then(b.0.cmp(&a.0)));
+        if let Some((id, e)) = candidate {
+            let member = population.members().iter().find(|m| m.id == *id).expect("member");
+            let mut net = Network::compile(&member.genome).expect("valid");
+            let verified = task.verify_solution(&mut net, e);
+            if verified.solved {
+                return RunOutcome {
+                    seed,
+                    solved: true,
+                    evaluations,
+                    generations: population.generation() + 1,
+                    hidden_nodes: member.genome.hidden_count(),
+                    enabled_connections: member.genome.enabled_count(),
+                    generalisation: verified.metrics.get("generalisation").copied(),
+                    wall_ms: start.elapsed().as_secs_f64() * 1e3,
+                };
+            }
+        }
+        if evaluations >= max_evaluations {
+            return RunOutcome {
+                seed,
+                solved: false,
+                evaluations,
+                generations: population.generation() + 1,
+                hidden_nodes: 0,
+                enabled_connections: 0,
+                generalisation: None,
+                wall_ms: start.elapsed().as_secs_f64() * 1e3,
+            };
+        }
+        let stats = population.advance().expect("engine advances");
+        tracing::debug!(
+            seed,
+            generation = stats.generation,
+            max = stats.max_fitness,
+            mean = stats.mean_fitness,
+            species = stats.species.len(),
+            best_hidden = stats.best_hidden_nodes,
+            evaluations,
+            "generation"
+        );
+    }
+}
+
+/// Runs `runs` seeded runs (seeds `first_seed..`) on `threads` threads; outcomes in seed order.
+pub fn run_many(
+    task_name: &str,
+    config: &NeatConfig,
+    runs: u64,
+    first_seed: u64,
+    max_evaluations: u64,
+    threads: usize,
+) -> Vec<RunOutcome> {
+    let next = AtomicUsize::new(0);
+    let mut all: Vec<RunOutcome> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads.max(1))
+            .map(|_| {
+                scope.spawn(|| {
+                    let task = validation_task(task_name, config.output_activation).expect("known task");
+                    let mut done = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed) as u64;
+                        if i >= runs {
+                            break;
+                        }
+                        done.push(run_once(task.as_ref(), config, first_seed + i, max_evaluations));
+                    }
+                    done
+                })
+            })
+            .collect();
+        handles.into_iter().flat_map(|h| h.join().expect("run thread")).collect()
+    });
+    all.sort_by_key(|o| o.seed);
+    all
+}
+
+/// Median of a non-empty list (mean of the middle two for an even count).
+pub fn median(values: &[f64]) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        return f64::NAN;
+    }
+    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+}
+
+/// The summary line `neat-bench` prints last.
+pub fn summary(task: &str, preset: Preset, outcomes: &[RunOutcome]) -> serde_json::Value {
+    let solved: Vec<&RunOutcome> = outcomes.iter().filter(|o| o.solved).collect();
+    let evals: Vec<f64> = solved.iter().map(|o| o.evaluations as f64).collect();
+    let mean = |v: &[f64]| if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 };
+    let hidden: Vec<f64> = solved.iter().map(|o| o.hidden_nodes as f64).collect();
+    let conns: Vec<f64> = solved.iter().map(|o| o.enabled_connections as f64).collect();
+    let walls: Vec<f64> = outcomes.iter().map(|o| o.wall_ms).collect();
+    let mut json = serde_json::json!({
+        "task": task,
+        "preset": match preset { Preset::Reference => "reference", Preset::Canonical => "canonical" },
+        "runs": outcomes.len(),
+        "solved": solved.len(),
+        "mean_evaluations": mean(&evals),
+        "median_evaluations": median(&evals),
+        "worst_evaluations": evals.iter().copied().fold(f64::NAN, f64::max),
+        "mean_hidden_nodes": mean(&hidden),
+        "mean_enabled_connections": mean(&conns),
+        "median_wall_ms": median(&walls),
+    });
+    if task == "dpnv" {
+        let g: Vec<f64> = solved.iter().filter_map(|o| o.generalisation).collect();
+        json["mean_generalization"] = serde_json::json!(mean(&g));
+    }
+    json
+}
+
+/// Times `Population::advance` (speciation + reproduction) on biped-sized genomes
+/// (15 inputs, 6 outputs, ~100 genes) with made-up fitnesses; median of 20 generations
+/// after 10 generations of growth.
+pub fn engine_overhead(config: &NeatConfig, seed: u64) -> serde_json::Value {
+    let mut population = Population::new(config.clone(), 15, 6, seed);
+    let mut times = Vec::new();
+    let mut genes = 0.0;
+    for g in 0..30u64 {
+        let ids: Vec<u64> = population.pending().map(|m| m.id).collect();
+        for id in ids {
+            let f = (neatwalk_shared::seed::evaluation_seed(seed, g, id) >> 11) as f64 / (1u64 << 53) as f64;
+            population.tell(id, f).expect("tell");
+        }
+        genes = population.members().iter().map(|m| m.genome.connections.len()).sum::<usize>() as f64
+            / population.members().len() as f64;
+        let start = Instant::now();
+        population.advance().expect("advance");
+        if g >= 10 {
+            times.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let json = serde_json::json!({
+        "bench": "engine",
+        "population": config.population_size,
+        "mean_genes": genes,
+        "species": population.species().len(),
+        "median_ms_per_generation": median(&times),
+    });
+    println!("{:>10} {:>10} {:>8} {:>12}", "population", "mean_genes", "species", "ms/gen");
+    println!(
+        "{:>10} {:>10.1} {:>8} {:>12.3}",
+        config.population_size,
+        genes,
+        population.species().len(),
+        median(&times)
+    );
+    json
+}

@@ -1,0 +1,74 @@
+//! `neat-bench`: seeded NEAT runs on XOR / double pole, or the engine's own overhead.
+//! Prints a table, then one JSON object as the last line.
+
+use anyhow::{Context, bail};
+use clap::Parser;
+use neatwalk_coordinator::bench;
+use neatwalk_coordinator::neat::{NeatConfig, Preset};
+
+#[derive(Parser)]
+#[command(version, about = "NEAT benchmarks: xor, dpv, dpnv, or engine (overhead per generation)")]
+struct Args {
+    /// `xor`, `dpv`, `dpnv`, or `engine`.
+    task: String,
+    /// Independent seeded runs.
+    #[arg(long, default_value_t = 100)]
+    runs: u64,
+    /// `reference` or `canonical`.
+    #[arg(long, default_value = "canonical")]
+    preset: String,
+    /// Runs in parallel (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Seed of the first run; run i uses seed + i.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// A run fails past this many evaluations (default: xor 100,000, dpv 100,000, dpnv 400,000).
+    #[arg(long)]
+    max_evaluations: Option<u64>,
+    /// Override a NEAT config key, TOML syntax: `--set population_size=300`.
+    #[arg(long = "set")]
+    overrides: Vec<String>,
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
+    let preset = match args.preset.as_str() {
+        "reference" => Preset::Reference,
+        "canonical" => Preset::Canonical,
+        other => bail!("--preset: must be reference or canonical, got {other}"),
+    };
+    let mut table = toml::Table::try_from(bench::paper_config(&args.task, preset))?;
+    for o in &args.overrides {
+        let extra: toml::Table = o.parse().with_context(|| format!("--set {o}: expected key=value in TOML syntax"))?;
+        table.extend(extra);
+    }
+    let config = NeatConfig::from_table(&table, "neat")?;
+    let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if args.task == "engine" {
+        let json = bench::engine_overhead(&config, args.seed);
+        println!("{json}");
+        return Ok(());
+    }
+    if bench::validation_task(&args.task, config.output_activation).is_none() {
+        bail!("unknown task {:?}: expected xor, dpv, dpnv or engine", args.task);
+    }
+    let max = args.max_evaluations.unwrap_or(if args.task == "dpnv" { 400_000 } else { 100_000 });
+    let outcomes = bench::run_many(&args.task, &config, args.runs, args.seed, max, threads);
+    println!(
+        "{:>6} {:>7} {:>11} {:>6} {:>6} {:>6} {:>9}",
+        "seed", "solved", "evaluations", "gens", "hidden", "conns", "wall_ms"
+    );
+    for o in &outcomes {
+        println!(
+            "{:>6} {:>7} {:>11} {:>6} {:>6} {:>6} {:>9.2}",
+            o.seed, o.solved, o.evaluations, o.generations, o.hidden_nodes, o.enabled_connections, o.wall_ms
+        );
+    }
+    println!("{}", bench::summary(&args.task, preset, &outcomes));
+    Ok(())
+}

@@ -1,0 +1,287 @@
+//! The NEAT engine through its public API: invariants (property tests), corner cases of
+//! reproduction, determinism and exact resume, and a short XOR run that solves.
+
+use neatwalk_coordinator::local::evaluate_generation;
+use neatwalk_coordinator::neat::config::{FitnessDirection, ReproductionScheme};
+use neatwalk_coordinator::neat::distance::distance;
+use neatwalk_coordinator::neat::{EngineError, NeatConfig, Population, Preset, TellError};
+use neatwalk_shared::xor::Xor;
+use neatwalk_shared::{Activation, Genome, seed::splitmix64};
+use proptest::prelude::*;
+use std::collections::BTreeMap;
+
+/// Tells every pending genome a made-up fitness from `f(id)`.
+fn tell_all(p: &mut Population, f: impl Fn(u64, &Genome) -> f64) {
+    let answers: Vec<(u64, f64)> = p.pending().map(|m| (m.id, f(m.id, &m.genome))).collect();
+    for (id, fit) in answers {
+        p.tell(id, fit).unwrap();
+    }
+}
+
+fn noisy(seed: u64) -> impl Fn(u64, &Genome) -> f64 {
+    move |id, g| (splitmix64(seed ^ id) % 1000) as f64 / 10.0 + g.hidden_count() as f64
+}
+
+/// A config that grows structure quickly so the invariants get exercised.
+fn busy_config(preset: Preset) -> NeatConfig {
+    let mut c = NeatConfig::preset(preset);
+    c.population_size = 30;
+    c.max_population = 30;
+    c.add_node_prob = 0.3;
+    c.add_connection_prob = 0.4;
+    c.toggle_prob = 0.2;
+    c.delete_connection_prob = 0.1;
+    c
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, .. ProptestConfig::default() })]
+
+    #[test]
+    fn offspring_are_valid_and_innovations_agree(seed in any::<u64>(), reference in any::<bool>(), gens in 3u64..12) {
+        let preset = if reference { Preset::Reference } else { Preset::Canonical };
+        let mut p = Population::new(busy_config(preset), 4, 2, seed);
+        for _ in 0..gens {
+            tell_all(&mut p, noisy(seed));
+            p.advance().unwrap();
+            let mut by_pair: BTreeMap<(u32, u32), u64> = BTreeMap::new();
+            let mut by_innovation: BTreeMap<u64, (u32, u32)> = BTreeMap::new();
+            for m in p.members() {
+                // Acyclic, no dangling reference, no duplicate gene.
+                prop_assert_eq!(m.genome.validate(), Ok(()));
+                for c in &m.genome.connections {
+                    let pair = (c.input.0, c.output.0);
+                    prop_assert_eq!(*by_pair.entry(pair).or_insert(c.innovation), c.innovation);
+                    prop_assert_eq!(*by_innovation.entry(c.innovation).or_insert(pair), pair);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn distance_is_symmetric_and_zero_on_self(seed in any::<u64>()) {
+        let config = busy_config(Preset::Canonical);
+        let mut p = Population::new(config.clone(), 3, 2, seed);
+        for _ in 0..5 {
+            tell_all(&mut p, noisy(seed));
+            p.advance().unwrap();
+        }
+        let ms = p.members();
+        for a in ms.iter().take(10) {
+            prop_assert_eq!(distance(&a.genome, &a.genome, &config), 0.0);
+            for b in ms.iter().take(10) {
+                let (d1, d2) = (distance(&a.genome, &b.genome, &config), distance(&b.genome, &a.genome, &config));
+                prop_assert!(d1 >= 0.0 && d1 == d2);
+            }
+        }
+    }
+
+    #[test]
+    fn population_size_stays_within_bounds(seed in any::<u64>(), reference in any::<bool>()) {
+        let preset = if reference { Preset::Reference } else { Preset::Canonical };
+        let config = busy_config(preset);
+        let mut p = Population::new(config.clone(), 3, 1, seed);
+        for _ in 0..8 {
+            tell_all(&mut p, noisy(seed));
+            let species_before = p.species().len();
+            p.advance().unwrap();
+            let n = p.members().len();
+            match config.reproduction {
+                ReproductionScheme::Canonical => prop_assert_eq!(n, config.population_size),
+                ReproductionScheme::Reference => {
+                    let parents = config.max_population.max(config.max_offspring + 1);
+                    prop_assert!(n >= 1 && n <= parents + species_before * config.max_offspring, "{n}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn serialisation_is_identity(seed in any::<u64>(), reference in any::<bool>()) {
+        let preset = if reference { Preset::Reference } else { Preset::Canonical };
+        let mut p = Population::new(busy_config(preset), 3, 2, seed);
+        for _ in 0..3 {
+            tell_all(&mut p, noisy(seed));
+            p.advance().unwrap();
+        }
+        tell_all(&mut p, |id, _| id as f64 * 0.1 + 1.0 / 3.0);
+        let back = Population::from_json(&p.to_json()).unwrap();
+        prop_assert_eq!(&back, &p);
+        for m in p.members() {
+            let g: Genome = serde_json::from_str(&serde_json::to_string(&m.genome).unwrap()).unwrap();
+            prop_assert_eq!(&g, &m.genome);
+        }
+    }
+}
+
+#[test]
+fn same_seed_same_run_and_resume_is_exact() {
+    for preset in [Preset::Reference, Preset::Canonical] {
+        let config = NeatConfig::preset(preset);
+        let run = |p: &mut Population, gens: u64| {
+            for _ in 0..gens {
+                evaluate_generation(p, &Xor { output_activation: config.output_activation }, 2);
+                p.advance().unwrap();
+            }
+        };
+        let mut a = Population::new(config.clone(), 3, 1, 42);
+        let mut b = Population::new(config.clone(), 3, 1, 42);
+        run(&mut a, 12);
+        run(&mut b, 5);
+        let saved = b.to_json();
+        drop(b);
+        let mut resumed = Population::from_json(&saved).unwrap();
+        run(&mut resumed, 7);
+        assert_eq!(a.to_json(), resumed.to_json(), "{preset:?}: resumed run differs");
+        let mut c = Population::new(config.clone(), 3, 1, 43);
+        run(&mut c, 12);
+        assert_ne!(a.to_json(), c.to_json(), "another seed gives another run");
+    }
+}
+
+#[test]
+fn thread_count_does_not_change_the_run() {
+    let config = NeatConfig::preset(Preset::Canonical);
+    let mut one = Population::new(config.clone(), 3, 1, 9);
+    let mut two = Population::new(config, 3, 1, 9);
+    for _ in 0..8 {
+        let xor = Xor { output_activation: Activation::SteepSigmoid };
+        evaluate_generation(&mut one, &xor, 1);
+        evaluate_generation(&mut two, &xor, 2);
+        assert_eq!(one.advance().unwrap(), two.advance().unwrap());
+    }
+    assert_eq!(one.to_json(), two.to_json());
+}
+
+#[test]
+fn a_short_xor_run_solves() {
+    let task = Xor { output_activation: Activation::SteepSigmoid };
+    let outcome = neatwalk_coordinator::bench::run_once(&task, &NeatConfig::preset(Preset::Canonical), 1, 60_000);
+    assert!(outcome.solved, "{outcome:?}");
+    assert!(outcome.hidden_nodes >= 1, "XOR needs a hidden node: {outcome:?}");
+}
+
+#[test]
+fn tell_refuses_bad_answers_without_side_effects() {
+    let mut p = Population::new(NeatConfig::preset(Preset::Reference), 2, 1, 1);
+    let id = p.members()[0].id;
+    assert!(matches!(p.tell(id, f64::NAN), Err(TellError::NotFinite(i, _)) if i == id));
+    assert!(matches!(p.tell(id, f64::INFINITY), Err(TellError::NotFinite(..))));
+    assert!(matches!(p.tell(9999, 1.0), Err(TellError::UnknownGenome(9999, 0))));
+    p.tell(id, 1.0).unwrap();
+    assert!(matches!(p.tell(id, 2.0), Err(TellError::AlreadyTold(_))));
+    assert_eq!(p.members()[0].fitness, Some(1.0));
+    assert!(matches!(p.advance(), Err(EngineError::Incomplete { pending: 39, .. })));
+}
+
+#[test]
+fn reference_all_species_tie_and_species_of_one() {
+    // Threshold 0: every genome founds its own species (40 species of one).
+    let mut c = NeatConfig::preset(Preset::Reference);
+    c.compatibility_threshold = 0.0;
+    c.max_population = 10;
+    let mut p = Population::new(c.clone(), 3, 1, 5);
+    assert_eq!(p.species().len(), 40);
+    tell_all(&mut p, |_, _| 1.0);
+    p.advance().unwrap();
+    // Ties: 10 species survive the max_population cut, each gets max_offspring children
+    // by crossing its single member with itself.
+    assert_eq!(p.members().len(), 10 + 10 * c.max_offspring);
+    for m in p.members() {
+        m.genome.validate().unwrap();
+    }
+}
+
+#[test]
+fn reference_quota_is_linear_in_species_score() {
+    let mut c = NeatConfig::preset(Preset::Reference);
+    c.compatibility_threshold = 0.0;
+    c.population_size = 3;
+    c.max_population = 3;
+    c.min_offspring = 1;
+    c.max_offspring = 5;
+    let mut p = Population::new(c, 3, 1, 5);
+    let ids: Vec<u64> = p.members().iter().map(|m| m.id).collect();
+    for (id, f) in ids.iter().zip([0.0, 5.0, 10.0]) {
+        p.tell(*id, f).unwrap();
+    }
+    p.advance().unwrap();
+    // Survivors 3, children 1 + 3 + 5.
+    assert_eq!(p.members().len(), 3 + 9);
+}
+
+#[test]
+fn canonical_handles_negative_zero_and_tied_fitness() {
+    for f in [|_: u64| -5.0, |_: u64| 0.0, |id: u64| -(id as f64)] {
+        let mut p = Population::new(NeatConfig::preset(Preset::Canonical), 3, 1, 3);
+        for _ in 0..4 {
+            tell_all(&mut p, |id, _| f(id));
+            p.advance().unwrap();
+            assert_eq!(p.members().len(), 150);
+        }
+    }
+}
+
+#[test]
+fn complete_extinction_resets_or_errors() {
+    let mut c = NeatConfig::preset(Preset::Canonical);
+    c.stagnation_generations = 1;
+    c.species_elitism = 0;
+    c.population_size = 20;
+    let mut p = Population::new(c.clone(), 3, 1, 3);
+    tell_all(&mut p, |_, _| 1.0);
+    p.advance().unwrap();
+    tell_all(&mut p, |_, _| 1.0);
+    // No species improved for one generation: all stagnant, none protected.
+    p.advance().unwrap();
+    assert_eq!(p.members().len(), 20);
+    assert!(p.members().iter().all(|m| m.genome.hidden_count() == 0), "a fresh population");
+
+    c.reset_on_extinction = false;
+    let mut p = Population::new(c, 3, 1, 3);
+    tell_all(&mut p, |_, _| 1.0);
+    p.advance().unwrap();
+    tell_all(&mut p, |_, _| 1.0);
+    assert!(matches!(p.advance(), Err(EngineError::Extinct(1))));
+    assert!(p.is_complete(), "the refused generation is kept, not lost");
+}
+
+#[test]
+fn minimised_fitness_selects_the_smallest() {
+    let mut c = NeatConfig::preset(Preset::Canonical);
+    c.fitness_direction = FitnessDirection::Minimize;
+    let mut p = Population::new(c, 3, 1, 3);
+    tell_all(&mut p, |id, _| 100.0 + id as f64);
+    let first = p.members()[0].id;
+    let stats = p.advance().unwrap();
+    assert_eq!(stats.best_id, first);
+    assert_eq!(p.best().unwrap().1, 100.0 + first as f64);
+}
+
+#[test]
+fn a_saved_population_seeds_new_runs() {
+    let mut p = Population::new(busy_config(Preset::Reference), 3, 1, 11);
+    for _ in 0..4 {
+        tell_all(&mut p, noisy(1));
+        p.advance().unwrap();
+    }
+    let genomes: Vec<Genome> = p.members().iter().map(|m| m.genome.clone()).collect();
+    let max_innovation = genomes.iter().flat_map(|g| g.connections.iter().map(|c| c.innovation)).max().unwrap();
+    let mut a = Population::from_genomes(busy_config(Preset::Reference), genomes.clone(), 1).unwrap();
+    let b = Population::from_genomes(busy_config(Preset::Reference), genomes.clone(), 2).unwrap();
+    assert_eq!(a.members().len(), genomes.len());
+    assert_eq!(b.members().len(), genomes.len());
+    // The numbering continues, it does not restart (the reference's bug).
+    assert!(a.registry().innovation_count() > max_innovation);
+    tell_all(&mut a, noisy(2));
+    a.advance().unwrap();
+    for m in a.members() {
+        m.genome.validate().unwrap();
+    }
+    let mut broken = genomes;
+    broken[0].connections[0].weight = f64::NAN;
+    assert!(matches!(
+        Population::from_genomes(busy_config(Preset::Reference), broken, 1),
+        Err(EngineError::BadSeedPopulation(_))
+    ));
+}
