@@ -12,8 +12,10 @@
 //! | [`seed`] | portable seed derivation: (experiment seed, generation, genome id) -> episode seed |
 //! | [`task`] | the task trait every evaluator implements, and its result type |
 //! | [`xor`], [`double_pole`] | the NEAT validation tasks of the 2002 paper |
+//! | [`biped`] | the biped's controller interface (15 inputs, 6 outputs) and task config |
 
 pub mod activation;
+pub mod biped;
 pub mod double_pole;
 pub mod genome;
 pub mod innovation;

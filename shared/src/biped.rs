@@ -1,0 +1,325 @@
+//! What both sides know of the biped: its controller interface and its task config.
+//!
+//! The simulation itself lives in the worker; the coordinator needs the names (to draw
+//! networks and export controllers) and the config (to refuse a bad experiment at submit).
+//!
+//! ## Inputs (15), each scaled to about [-1, 1]
+//! | # | input | unit | scaling |
+//! |---|---|---|---|
+//! | 0 | torso forward velocity | m/s | / 2 |
+//! | 1 | torso vertical velocity | m/s | / 2 |
+//! | 2 | torso pitch (about -y: positive leans back, as the reference) | rad | / pi |
+//! | 3-8 | hip_r, knee_r, ankle_r, hip_l, knee_l, ankle_l angles | rad | joint range mapped onto [-1, 1] |
+//! | 9-14 | the same joints' angular velocities | rad/s | / 10 |
+//!
+//! The reference fed raw angles and per-step differences x 100 (1 m/s read as 0.417);
+//! physical units scaled by fixed constants make a controller independent of the step.
+//!
+//! ## Outputs (6)
+//! One target angle per joint, in the order above: the output is clipped to [-1, 1] and
+//! mapped linearly onto that joint's own range (the reference mapped the knees onto the
+//! ankles' range).
+
+use serde::{Deserialize, Serialize};
+
+/// The six actuated joints, in input and output order.
+pub const JOINT_NAMES: [&str; 6] = ["hip_r", "knee_r", "ankle_r", "hip_l", "knee_l", "ankle_l"];
+
+/// The biped task names.
+pub const TASK_NAMES: [&str; 3] = ["biped-stand", "biped-walk", "biped-walk-distance"];
+
+/// Names of the 15 inputs.
+pub fn input_names() -> Vec<String> {
+    let mut names = vec!["torso vx".to_string(), "torso vz".to_string(), "torso pitch".to_string()];
+    names.extend(JOINT_NAMES.iter().map(|j| format!("{j} angle")));
+    names.extend(JOINT_NAMES.iter().map(|j| format!("{j} velocity")));
+    names
+}
+
+/// Names of the 6 outputs.
+pub fn output_names() -> Vec<String> {
+    JOINT_NAMES.iter().map(|j| format!("{j} target")).collect()
+}
+
+/// Settings of a biped episode: the `[task]` table of a biped experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BipedConfig {
+    /// Path of a URDF with the six joint names; empty: the built-in `assets/biped.urdf`.
+    pub urdf: String,
+    /// Simulated seconds per episode.
+    pub episode_seconds: f64,
+    /// Physics steps per simulated second.
+    pub physics_hz: f64,
+    /// Solver iterations (substeps) per physics step.
+    pub solver_iterations: usize,
+    /// The network runs every this many physics steps (1: every step, as the reference).
+    pub control_every: u32,
+    /// The episode ends when the torso centre drops below this height (m).
+    pub fall_height: f64,
+    /// Height of the torso centre at the start (m); the reference drops the robot from 1.1.
+    pub start_height: f64,
+    /// Servo stiffness (N m / rad), all joints.
+    pub kp: f64,
+    /// Servo damping (N m s / rad), all joints.
+    pub kd: f64,
+    /// Friction coefficient of robot and ground (the reference's effective mu: 10).
+    pub friction: f64,
+    /// `biped-stand` constants.
+    pub stand: StandConfig,
+    /// `biped-walk` constants (the reference's walking fitness).
+    pub walk: WalkConfig,
+    /// `biped-walk-distance` constants (our cleaner objective).
+    pub walk_distance: WalkDistanceConfig,
+    /// Seeded perturbations for robustness runs (off by default).
+    pub perturbation: PerturbationConfig,
+}
+
+/// The reference's standing fitness: `base - height_weight*sum|z - target_height|/(target_height N)
+/// - pitch_weight*sum|pitch/pi|/N - velocity_weight*|sum v_forward|/N`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StandConfig {
+    pub base: f64,
+    pub target_height: f64,
+    pub height_weight: f64,
+    pub pitch_weight: f64,
+    pub velocity_weight: f64,
+    /// `N` is the episode's full length instead of the steps survived, and only survived
+    /// steps earn `base`: an early fall no longer scores like a full stand.
+    pub full_episode: bool,
+}
+
+/// The reference's walking fitness: `base + checkpoint_weight*C/N + distance_weight*D`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WalkConfig {
+    pub base: f64,
+    pub checkpoint_weight: f64,
+    pub distance_weight: f64,
+    /// Checkpoints each leg sweeps, evenly spaced in `[-sweep, sweep]` (leg angle, rad).
+    pub checkpoints: usize,
+    pub sweep: f64,
+    /// Added to C per checkpoint passed.
+    pub checkpoint_reward: f64,
+    /// Taken from C per step in which both legs swing the same way.
+    pub same_direction_penalty: f64,
+    /// Taken from C per step once the right leg has not reversed for `switch_window` steps.
+    pub idle_penalty: f64,
+    /// Steps after a right-leg reversal during which progress counts into D.
+    pub switch_window: u32,
+    /// Taken from C per step with the torso tilted past 90 degrees.
+    pub tilt_penalty: f64,
+}
+
+/// Our walking objective, without the reference's exploits:
+/// `distance_upright + step_bonus*min(steps_r, steps_l) - pitch_penalty*mean|pitch| +
+/// survival_weight*survived/total`, where `distance_upright` is the forward distance at
+/// the last step the robot was upright (so diving forward earns nothing) and steps are
+/// foot touchdowns ahead of the other foot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WalkDistanceConfig {
+    /// Upright means |pitch| below this (rad) and the torso above `upright_height`.
+    pub upright_pitch: f64,
+    pub upright_height: f64,
+    pub step_bonus: f64,
+    /// Steps beyond this many per leg earn no further bonus.
+    pub max_bonus_steps: u32,
+    pub pitch_penalty: f64,
+    pub survival_weight: f64,
+}
+
+/// Seeded perturbations (all from the episode seed).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PerturbationConfig {
+    /// Mean horizontal pushes on the torso per simulated second (0: none).
+    pub push_rate_hz: f64,
+    /// Largest push impulse (N s), drawn uniformly in `[-push_impulse, push_impulse]`.
+    pub push_impulse: f64,
+    /// Ground made of steps of random height in `[-ground_roughness, ground_roughness]` (m; 0: flat).
+    pub ground_roughness: f64,
+    /// Length of one ground step (m).
+    pub ground_segment: f64,
+}
+
+impl Default for BipedConfig {
+    fn default() -> Self {
+        BipedConfig {
+            urdf: String::new(),
+            episode_seconds: 8.0,
+            physics_hz: 120.0,
+            solver_iterations: 1,
+            control_every: 1,
+            fall_height: 0.5,
+            start_height: 1.1,
+            kp: 1500.0,
+            kd: 60.0,
+            friction: 10.0,
+            stand: StandConfig::default(),
+            walk: WalkConfig::default(),
+            walk_distance: WalkDistanceConfig::default(),
+            perturbation: PerturbationConfig::default(),
+        }
+    }
+}
+
+impl Default for StandConfig {
+    fn default() -> Self {
+        StandConfig {
+            base: 50.0,
+            target_height: 1.1,
+            height_weight: 60.0,
+            pitch_weight: 30.0,
+            velocity_weight: 15.0,
+            full_episode: false,
+        }
+    }
+}
+
+impl Default for WalkConfig {
+    fn default() -> Self {
+        WalkConfig {
+            base: 50.0,
+            checkpoint_weight: 45.0,
+            distance_weight: 120.0,
+            checkpoints: 20,
+            sweep: 0.3,
+            checkpoint_reward: 3.0,
+            same_direction_penalty: 2.0,
+            idle_penalty: 3.0,
+            switch_window: 150,
+            tilt_penalty: 5.0,
+        }
+    }
+}
+
+impl Default for WalkDistanceConfig {
+    fn default() -> Self {
+        WalkDistanceConfig {
+            upright_pitch: 0.6,
+            upright_height: 0.8,
+            step_bonus: 0.2,
+            max_bonus_steps: 10,
+            pitch_penalty: 1.0,
+            survival_weight: 1.0,
+        }
+    }
+}
+
+impl Default for PerturbationConfig {
+    fn default() -> Self {
+        PerturbationConfig { push_rate_hz: 0.0, push_impulse: 20.0, ground_roughness: 0.0, ground_segment: 0.5 }
+    }
+}
+
+/// A biped config problem, naming the key.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("`{key}`: {problem}")]
+pub struct BipedConfigError {
+    pub key: String,
+    pub problem: String,
+}
+
+impl BipedConfig {
+    /// Physics steps in one episode.
+    pub fn episode_steps(&self) -> u64 {
+        (self.episode_seconds * self.physics_hz).round() as u64
+    }
+
+    /// Checks every range; `prefix` is the table's key (`task`).
+    pub fn validate(&self, prefix: &str) -> Result<(), BipedConfigError> {
+        let check = |ok: bool, key: &str, range: &str, value: String| {
+            if ok {
+                Ok(())
+            } else {
+                Err(BipedConfigError {
+                    key: format!("{prefix}.{key}"),
+                    problem: format!("must be {range}, got {value}"),
+                })
+            }
+        };
+        let e = self;
+        check(
+            e.episode_seconds > 0.0 && e.episode_seconds <= 600.0,
+            "episode_seconds",
+            "in (0, 600]",
+            e.episode_seconds.to_string(),
+        )?;
+        check((30.0..=2000.0).contains(&e.physics_hz), "physics_hz", "in [30, 2000]", e.physics_hz.to_string())?;
+        check(
+            (1..=50).contains(&e.solver_iterations),
+            "solver_iterations",
+            "in [1, 50]",
+            e.solver_iterations.to_string(),
+        )?;
+        check((1..=100).contains(&e.control_every), "control_every", "in [1, 100]", e.control_every.to_string())?;
+        check((0.0..3.0).contains(&e.fall_height), "fall_height", "in [0, 3)", e.fall_height.to_string())?;
+        check(
+            e.start_height > 0.5 && e.start_height <= 3.0,
+            "start_height",
+            "in (0.5, 3]",
+            e.start_height.to_string(),
+        )?;
+        check(e.kp > 0.0 && e.kp <= 1.0e6, "kp", "in (0, 1e6]", e.kp.to_string())?;
+        check((0.0..=1.0e5).contains(&e.kd), "kd", "in [0, 1e5]", e.kd.to_string())?;
+        check(e.friction > 0.0 && e.friction <= 100.0, "friction", "in (0, 100]", e.friction.to_string())?;
+        check(e.stand.target_height > 0.0, "stand.target_height", "positive", e.stand.target_height.to_string())?;
+        check(
+            (2..=1000).contains(&e.walk.checkpoints),
+            "walk.checkpoints",
+            "in [2, 1000]",
+            e.walk.checkpoints.to_string(),
+        )?;
+        check(e.walk.sweep > 0.0 && e.walk.sweep < 3.2, "walk.sweep", "in (0, 3.2)", e.walk.sweep.to_string())?;
+        check(e.walk.switch_window >= 1, "walk.switch_window", "at least 1", e.walk.switch_window.to_string())?;
+        let p = &e.perturbation;
+        check(
+            (0.0..=100.0).contains(&p.push_rate_hz),
+            "perturbation.push_rate_hz",
+            "in [0, 100]",
+            p.push_rate_hz.to_string(),
+        )?;
+        check(
+            (0.0..=1.0e4).contains(&p.push_impulse),
+            "perturbation.push_impulse",
+            "in [0, 1e4]",
+            p.push_impulse.to_string(),
+        )?;
+        check(
+            (0.0..=0.5).contains(&p.ground_roughness),
+            "perturbation.ground_roughness",
+            "in [0, 0.5]",
+            p.ground_roughness.to_string(),
+        )?;
+        check(
+            p.ground_segment >= 0.05 && p.ground_segment <= 100.0,
+            "perturbation.ground_segment",
+            "in [0.05, 100]",
+            p.ground_segment.to_string(),
+        )?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_have_the_right_counts() {
+        assert_eq!(input_names().len(), 15);
+        assert_eq!(output_names().len(), 6);
+        assert_eq!(input_names()[3], "hip_r angle");
+    }
+
+    #[test]
+    fn defaults_validate_and_bad_values_are_named() {
+        BipedConfig::default().validate("task").unwrap();
+        let c = BipedConfig { physics_hz: 5.0, ..BipedConfig::default() };
+        let e = c.validate("task").unwrap_err();
+        assert_eq!(e.key, "task.physics_hz");
+        assert!(e.problem.contains("[30, 2000]"));
+    }
+}

@@ -1,0 +1,157 @@
+//! Running one episode: controller in the loop, perturbations, and the per-step record
+//! that fitness functions, metrics and replays read.
+
+use crate::controller::{Controller, INPUTS, observe};
+use crate::sim::{BipedSim, LinkPose};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// The state after one physics step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepRecord {
+    /// Torso centre, forward (m).
+    pub torso_x: f64,
+    /// Torso centre, height (m).
+    pub torso_z: f64,
+    /// Torso pitch about -y (rad; positive leans back).
+    pub pitch: f64,
+    /// Torso forward velocity (m/s).
+    pub vx: f64,
+    /// Leg angles `hip + pitch` (right, left), rad: positive is forward of vertical.
+    pub leg_angle: [f64; 2],
+    /// Foot contact with the ground (right, left).
+    pub contact: [bool; 2],
+    /// Forward position of each ankle (m).
+    pub foot_x: [f64; 2],
+    /// Estimated servo effort: mean over joints of |PD torque| / torque limit, in [0, 1].
+    pub effort: f64,
+}
+
+/// A whole episode.
+#[derive(Debug, Clone, Default)]
+pub struct Trajectory {
+    /// One record per physics step survived.
+    pub records: Vec<StepRecord>,
+    /// The episode's full length in physics steps.
+    pub total_steps: u64,
+    /// Physics step (s).
+    pub dt: f64,
+    /// Torso start position (forward, m).
+    pub start_x: f64,
+    /// Whether the torso dropped below the fall height (or the simulation broke).
+    pub fell: bool,
+    /// Whether a NaN appeared in the state.
+    pub nan_seen: bool,
+    /// Largest link speed seen (m/s).
+    pub max_speed: f64,
+    /// Largest joint anchor separation seen (m).
+    pub max_joint_error: f64,
+    /// Link poses every `frame_every` steps, when recording a replay.
+    pub frames: Vec<Vec<LinkPose>>,
+    pub frame_every: u32,
+}
+
+/// What to record besides the step records.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct EpisodeOptions {
+    /// Record link poses every this many steps (for replays).
+    pub frame_every: Option<u32>,
+    /// Measure joint errors every step (costs a little).
+    pub check_joints: bool,
+}
+
+/// Seeded ground heights (one per segment), flat around the start; empty when flat.
+pub fn ground_heights(sim: &BipedSim, rng: &mut ChaCha8Rng) -> Vec<f64> {
+    let p = &sim.config().perturbation;
+    if p.ground_roughness <= 0.0 {
+        return Vec::new();
+    }
+    // Segments from x = -1 m to well past the farthest an 8 s walk can go.
+    let length = 2.0 + 3.0 * sim.config().episode_seconds;
+    let n = (length / p.ground_segment).ceil() as usize;
+    (0..n)
+        .map(|i| {
+            let x = -1.0 + i as f64 * p.ground_segment;
+            if x < 0.5 { 0.0 } else { rng.random_range(-p.ground_roughness..=p.ground_roughness) }
+        })
+        .collect()
+}
+
+/// Runs one episode of `sim` under `controller`; all randomness comes from `seed`.
+pub fn run_episode(sim: &BipedSim, controller: &mut dyn Controller, seed: u64, options: EpisodeOptions) -> Trajectory {
+    let config = sim.config();
+    let robot = sim.robot();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let heights = ground_heights(sim, &mut rng);
+    let mut episode = sim.episode(&heights);
+    let total_steps = config.episode_steps();
+    let push_probability = (config.perturbation.push_rate_hz / config.physics_hz).min(1.0);
+    let mut t = Trajectory {
+        records: Vec::with_capacity(total_steps as usize),
+        total_steps,
+        dt: 1.0 / config.physics_hz,
+        start_x: f64::from(episode.link_pose(0).x),
+        frame_every: options.frame_every.unwrap_or(0),
+        ..Trajectory::default()
+    };
+    let mut inputs = [0.0; INPUTS];
+    for step in 0..total_steps {
+        if step % u64::from(config.control_every) == 0 {
+            observe(&episode, robot, &mut inputs);
+            let targets = controller.targets(&inputs, robot);
+            episode.set_targets(&targets);
+        }
+        if push_probability > 0.0 && rng.random_bool(push_probability) {
+            let impulse = config.perturbation.push_impulse;
+            episode.push_torso(rng.random_range(-impulse..=impulse));
+        }
+        if let Some(every) = options.frame_every
+            && step % u64::from(every.max(1)) == 0
+        {
+            t.frames.push(episode.poses());
+        }
+        episode.step();
+
+        let torso = episode.link_pose(0);
+        let (vx, _) = episode.torso_velocity();
+        let q = episode.joint_angles();
+        let qd = episode.joint_velocities();
+        if !(torso.x.is_finite() && torso.z.is_finite() && torso.pitch.is_finite()) || q.iter().any(|a| !a.is_finite())
+        {
+            t.nan_seen = true;
+            t.fell = true;
+            break;
+        }
+        let targets = episode.targets();
+        let mut effort = 0.0;
+        for (i, j) in robot.joints.iter().enumerate() {
+            let tau = config.kp * (targets[i] - f64::from(q[i])) - config.kd * f64::from(qd[i]);
+            effort += tau.abs().min(j.effort) / j.effort;
+        }
+        let pitch = f64::from(torso.pitch);
+        let ankle_r = episode.link_pose(robot.joints[2].child);
+        let ankle_l = episode.link_pose(robot.joints[5].child);
+        t.records.push(StepRecord {
+            torso_x: f64::from(torso.x),
+            torso_z: f64::from(torso.z),
+            pitch,
+            vx: f64::from(vx),
+            leg_angle: [f64::from(q[0]) + pitch, f64::from(q[3]) + pitch],
+            contact: episode.foot_contacts(),
+            foot_x: [f64::from(ankle_r.x), f64::from(ankle_l.x)],
+            effort: effort / robot.joints.len() as f64,
+        });
+        t.max_speed = t.max_speed.max(f64::from(episode.max_speed()));
+        if options.check_joints {
+            t.max_joint_error = t.max_joint_error.max(f64::from(episode.max_joint_error()));
+        }
+        if f64::from(torso.z) < config.fall_height {
+            t.fell = true;
+            break;
+        }
+    }
+    if options.frame_every.is_some() {
+        t.frames.push(episode.poses());
+    }
+    t
+}

@@ -1,0 +1,262 @@
+//! Fitness functions and episode metrics, as pure functions of a [`Trajectory`], so each
+//! formula is unit-tested on synthetic trajectories.
+
+use crate::episode::{StepRecord, Trajectory};
+use neatwalk_shared::biped::{StandConfig, WalkConfig, WalkDistanceConfig};
+use std::collections::BTreeMap;
+use std::f64::consts::PI;
+
+/// The reference's standing fitness (SEED-SPEC §9, code form):
+/// `base - hw*sum|z - h0|/(h0 N) - pw*sum|pitch/pi|/N - vw*|sum v|/N`, N = steps survived.
+/// With `full_episode`, N is the episode's full length and only survived steps earn
+/// `base`, so an early fall scores low instead of averaging a few good steps.
+pub fn stand(t: &Trajectory, c: &StandConfig) -> f64 {
+    let survived = t.records.len() as f64;
+    if survived == 0.0 {
+        return 0.0;
+    }
+    let height: f64 = t.records.iter().map(|r| (r.torso_z - c.target_height).abs()).sum();
+    let pitch: f64 = t.records.iter().map(|r| (r.pitch / PI).abs()).sum();
+    let velocity: f64 = t.records.iter().map(|r| r.vx).sum::<f64>().abs();
+    let penalties = c.height_weight * height / c.target_height + c.pitch_weight * pitch + c.velocity_weight * velocity;
+    if c.full_episode {
+        let n = t.total_steps.max(1) as f64;
+        (c.base * survived - penalties) / n
+    } else {
+        c.base - penalties / survived
+    }
+}
+
+/// The per-leg checkpoint sweep of the reference's walking fitness.
+struct Sweep {
+    checkpoints: Vec<f64>,
+    next: usize,
+    up: bool,
+}
+
+impl Sweep {
+    fn new(c: &WalkConfig) -> Sweep {
+        let n = c.checkpoints;
+        let checkpoints = (0..n).map(|k| -c.sweep + 2.0 * c.sweep * k as f64 / (n - 1) as f64).collect();
+        Sweep { checkpoints, next: 0, up: true }
+    }
+
+    /// Checkpoints passed at this leg angle; `reversed` is set when the sweep flips.
+    fn advance(&mut self, angle: f64, reversed: &mut bool) -> u32 {
+        let mut passed = 0;
+        loop {
+            let cp = self.checkpoints[self.next];
+            let crossed = if self.up { angle >= cp } else { angle <= cp };
+            if !crossed {
+                return passed;
+            }
+            passed += 1;
+            let last = self.checkpoints.len() - 1;
+            if self.up && self.next == last {
+                self.up = false;
+                self.next = last - 1;
+                *reversed = true;
+            } else if !self.up && self.next == 0 {
+                self.up = true;
+                self.next = 1;
+                *reversed = true;
+            } else if self.up {
+                self.next += 1;
+            } else {
+                self.next -= 1;
+            }
+        }
+    }
+}
+
+/// The reference's walking fitness (SEED-SPEC §9, code form): `base + cw*C/N + dw*D`.
+/// Each leg (angle = hip + pitch) sweeps the checkpoints from the bottom, so the ones
+/// below the starting angle are "passed" at step 0: the reference's free points, kept
+/// here on purpose (`biped-walk-distance` is the clean objective).
+pub fn walk(t: &Trajectory, c: &WalkConfig) -> f64 {
+    let n = t.records.len();
+    if n == 0 {
+        return 0.0;
+    }
+    let mut sweeps = [Sweep::new(c), Sweep::new(c)];
+    let mut score = 0.0;
+    let mut distance = 0.0;
+    let mut since_reversal = u32::MAX;
+    let mut prev: Option<&StepRecord> = None;
+    for r in &t.records {
+        for (leg, sweep) in sweeps.iter_mut().enumerate() {
+            let mut reversed = false;
+            score += c.checkpoint_reward * f64::from(sweep.advance(r.leg_angle[leg], &mut reversed));
+            if reversed && leg == 0 {
+                since_reversal = 0;
+            }
+        }
+        if let Some(p) = prev {
+            let (dr, dl) = (r.leg_angle[0] - p.leg_angle[0], r.leg_angle[1] - p.leg_angle[1]);
+            if dr * dl > 0.0 {
+                score -= c.same_direction_penalty;
+            }
+            if since_reversal < c.switch_window {
+                distance += r.torso_x - p.torso_x;
+            }
+        }
+        if since_reversal >= c.switch_window {
+            score -= c.idle_penalty;
+        }
+        if r.pitch.abs() > PI / 2.0 {
+            score -= c.tilt_penalty;
+        }
+        since_reversal = since_reversal.saturating_add(1);
+        prev = Some(r);
+    }
+    c.base + c.checkpoint_weight * score / n as f64 + c.distance_weight * distance
+}
+
+/// Foot touchdowns ahead of the other foot, per leg (right, left).
+pub fn steps_per_leg(t: &Trajectory) -> [u32; 2] {
+    let mut steps = [0u32; 2];
+    // The robot starts on both feet: the first landing is not a step.
+    let mut was = [true, true];
+    for r in &t.records {
+        for leg in 0..2 {
+            if r.contact[leg] && !was[leg] && r.foot_x[leg] > r.foot_x[1 - leg] {
+                steps[leg] += 1;
+            }
+            was[leg] = r.contact[leg];
+        }
+    }
+    steps
+}
+
+/// Forward distance of the torso at the last step the robot was upright.
+pub fn upright_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
+    t.records
+        .iter()
+        .rev()
+        .find(|r| r.pitch.abs() < c.upright_pitch && r.torso_z > c.upright_height)
+        .map_or(0.0, |r| r.torso_x - t.start_x)
+}
+
+/// Our walking objective (see `WalkDistanceConfig`): distance at the last upright moment,
+/// a bonus for alternating steps, a penalty for a tilted torso, and survival.
+pub fn walk_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
+    if t.records.is_empty() {
+        return 0.0;
+    }
+    let steps = steps_per_leg(t);
+    let alternating = steps[0].min(steps[1]).min(c.max_bonus_steps);
+    let mean_pitch = t.records.iter().map(|r| r.pitch.abs()).sum::<f64>() / t.records.len() as f64;
+    let survival = t.records.len() as f64 / t.total_steps.max(1) as f64;
+    upright_distance(t, c) + c.step_bonus * f64::from(alternating) - c.pitch_penalty * mean_pitch
+        + c.survival_weight * survival
+}
+
+/// The metrics every biped episode reports.
+pub fn metrics(t: &Trajectory) -> BTreeMap<String, f64> {
+    let mut m = BTreeMap::new();
+    let n = t.records.len();
+    let last = t.records.last().copied().unwrap_or_default();
+    let steps = steps_per_leg(t);
+    let mean = |f: fn(&StepRecord) -> f64| if n == 0 { 0.0 } else { t.records.iter().map(f).sum::<f64>() / n as f64 };
+    m.insert("distance".into(), if n == 0 { 0.0 } else { last.torso_x - t.start_x });
+    m.insert("steps_survived".into(), n as f64);
+    m.insert("seconds_survived".into(), n as f64 * t.dt);
+    m.insert("fell".into(), f64::from(u8::from(t.fell)));
+    m.insert("mean_abs_pitch".into(), mean(|r| r.pitch.abs()));
+    m.insert("steps_right".into(), f64::from(steps[0]));
+    m.insert("steps_left".into(), f64::from(steps[1]));
+    m.insert("effort".into(), mean(|r| r.effort));
+    m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trajectory(n: usize, total: u64, f: impl Fn(usize) -> StepRecord) -> Trajectory {
+        Trajectory { records: (0..n).map(f).collect(), total_steps: total, dt: 1.0 / 120.0, ..Trajectory::default() }
+    }
+
+    fn standing(_: usize) -> StepRecord {
+        StepRecord { torso_z: 1.1, contact: [true, true], ..StepRecord::default() }
+    }
+
+    #[test]
+    fn standing_still_scores_the_base() {
+        let t = trajectory(960, 960, standing);
+        assert_eq!(stand(&t, &StandConfig::default()), 50.0);
+        let full = StandConfig { full_episode: true, ..StandConfig::default() };
+        assert_eq!(stand(&t, &full), 50.0);
+    }
+
+    #[test]
+    fn falling_at_step_100() {
+        // Sinking linearly from 1.1 to 0.5 m over 100 steps, then the episode ends.
+        let t = trajectory(100, 960, |i| StepRecord { torso_z: 1.1 - 0.006 * i as f64, ..StepRecord::default() });
+        let c = StandConfig::default();
+        let mean_drop: f64 = (0..100).map(|i| 0.006 * i as f64).sum::<f64>() / 100.0;
+        let expected = 50.0 - 60.0 * mean_drop / 1.1;
+        assert!((stand(&t, &c) - expected).abs() < 1e-9);
+        // The reference averages over the steps survived: a fall still scores ~34.
+        assert!(stand(&t, &c) > 30.0);
+        // Over the whole episode the early fall is worth little.
+        let full = StandConfig { full_episode: true, ..c };
+        assert!(stand(&t, &full) < 5.5);
+    }
+
+    #[test]
+    fn moving_and_leaning_are_penalised() {
+        let t =
+            trajectory(100, 100, |_| StepRecord { torso_z: 1.1, pitch: PI / 10.0, vx: 0.2, ..StepRecord::default() });
+        let expected = 50.0 - 30.0 * 0.1 - 15.0 * 0.2;
+        assert!((stand(&t, &StandConfig::default()) - expected).abs() < 1e-9);
+    }
+
+    /// A synthetic gait: legs swing in antiphase at `hz` with amplitude 0.35 rad, the
+    /// torso moves forward at `speed`, feet touch down alternately.
+    fn walking(speed: f64, hz: f64) -> Trajectory {
+        let dt = 1.0 / 120.0;
+        trajectory(960, 960, |i| {
+            let phase = 2.0 * PI * hz * i as f64 * dt;
+            let a = 0.35 * phase.sin();
+            let x = speed * i as f64 * dt;
+            StepRecord {
+                torso_x: x,
+                torso_z: 1.05,
+                leg_angle: [a, -a],
+                contact: [phase.sin() > 0.0, phase.sin() <= 0.0],
+                foot_x: [x + a, x - a],
+                ..StepRecord::default()
+            }
+        })
+    }
+
+    #[test]
+    fn walking_forward_beats_standing() {
+        let c = WalkConfig::default();
+        let still = walk(&trajectory(960, 960, standing), &c);
+        let gait = walk(&walking(0.5, 1.0), &c);
+        assert!(gait > still + 10.0, "gait {gait} vs still {still}");
+        // The reference's free points at step 0: legs at 0 pass the 10 lower checkpoints.
+        let one = trajectory(1, 960, standing);
+        assert!((walk(&one, &c) - (50.0 + 45.0 * (2.0 * 10.0 * 3.0 - 3.0))).abs() < 1e-9, "{}", walk(&one, &c));
+        let d = walk_distance(&walking(0.5, 1.0), &WalkDistanceConfig::default());
+        let s = walk_distance(&trajectory(960, 960, standing), &WalkDistanceConfig::default());
+        assert!(d > s + 3.0, "{d} vs {s}");
+        let steps = steps_per_leg(&walking(0.5, 1.0));
+        assert!(steps[0] >= 7 && steps[1] >= 7, "{steps:?}");
+    }
+
+    #[test]
+    fn diving_forward_earns_nothing_in_walk_distance() {
+        // Upright and still for 100 steps, then pitching forward while the torso flies 1 m.
+        let t = trajectory(200, 960, |i| {
+            let dive = i.saturating_sub(100) as f64 / 100.0;
+            StepRecord { torso_x: dive, torso_z: 1.1 - 0.5 * dive, pitch: -1.5 * dive, ..StepRecord::default() }
+        });
+        let c = WalkDistanceConfig::default();
+        assert!(upright_distance(&t, &c) < 0.45, "{}", upright_distance(&t, &c));
+        let m = metrics(&t);
+        assert!((m["distance"] - 0.99).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,339 @@
+//! `BipedSim`: the robot in rapier3d, kept in the sagittal plane.
+//!
+//! Set-up (see `docs/SIMULATION.md` for the measurements behind it):
+//! - a fixed anchor body without collider, and a multibody whose root joint locks the
+//!   lateral translation and the roll and yaw rotations (x forward, z up, pitch about y
+//!   free): the planar floating base that RAPIER-NOTES found to hold joints to 1e-7 m;
+//! - the six revolute joints as multibody links with force-based PD position motors,
+//!   torque-limited by the URDF efforts; self-contacts off, robot colliders interact with
+//!   the ground group only;
+//! - fixed step `1/physics_hz`, `solver_iterations` substeps, gravity 9.81.
+//!
+//! The world is built once ([`BipedSim::new`]) and cloned for every episode
+//! ([`BipedSim::episode`]); rapier's `enhanced-determinism` makes an episode a pure
+//! function of the controller and the seed.
+
+use crate::robot::RobotModel;
+use neatwalk_shared::biped::BipedConfig;
+use rapier3d::prelude::*;
+
+/// Membership bit of the robot's colliders.
+const ROBOT_GROUP: Group = Group::GROUP_1;
+/// Membership bit of the ground.
+const GROUND_GROUP: Group = Group::GROUP_2;
+
+/// Pose of one link in the sagittal plane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkPose {
+    /// Forward position of the link frame (m).
+    pub x: f32,
+    /// Height of the link frame (m).
+    pub z: f32,
+    /// Rotation about -y (rad): positive turns the top of the link backward.
+    pub pitch: f32,
+}
+
+/// The rapier sets of one world.
+#[derive(Clone)]
+struct World {
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    impulse_joints: ImpulseJointSet,
+    multibody_joints: MultibodyJointSet,
+    islands: IslandManager,
+    broad_phase: BroadPhaseBvh,
+    narrow_phase: NarrowPhase,
+}
+
+/// A template world plus everything needed to run episodes in clones of it.
+#[derive(Clone)]
+pub struct BipedSim {
+    robot: RobotModel,
+    config: BipedConfig,
+    template: World,
+    params: IntegrationParameters,
+    /// Body handle per link, in `robot.links` order.
+    link_bodies: Vec<RigidBodyHandle>,
+    /// Multibody joint handle per actuated joint, in `JOINT_NAMES` order.
+    joint_handles: Vec<MultibodyJointHandle>,
+    /// Collider of each foot (right, left).
+    foot_colliders: [ColliderHandle; 2],
+}
+
+/// One running episode.
+pub struct Episode<'a> {
+    sim: &'a BipedSim,
+    world: World,
+    pipeline: PhysicsPipeline,
+    ccd: CCDSolver,
+    soft_bodies: SoftBodySet,
+    gravity: Vector,
+    /// Last commanded target per joint (rad).
+    targets: [f64; 6],
+}
+
+impl BipedSim {
+    /// Builds the template world on flat ground.
+    pub fn new(robot: RobotModel, config: BipedConfig) -> BipedSim {
+        let mut bodies = RigidBodySet::new();
+        let mut colliders = ColliderSet::new();
+        let impulse_joints = ImpulseJointSet::new();
+        let mut multibody_joints = MultibodyJointSet::new();
+
+        // Ground: a large fixed box whose top face is z = 0.
+        let ground = bodies.insert(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.5)));
+        colliders.insert_with_parent(
+            ColliderBuilder::cuboid(1000.0, 5.0, 0.5)
+                .friction(config.friction as f32)
+                .collision_groups(InteractionGroups::new(GROUND_GROUP, ROBOT_GROUP, InteractionTestMode::And)),
+            ground,
+            &mut bodies,
+        );
+
+        // Link frames in the start pose (all joints at 0): the torso at start_height.
+        let mut frame = vec![[0.0f64; 3]; robot.links.len()];
+        frame[0] = [0.0, 0.0, config.start_height];
+        for j in &robot.joints {
+            frame[j.child] = std::array::from_fn(|k| frame[j.parent][k] + j.origin[k]);
+        }
+        let anchor = bodies.insert(RigidBodyBuilder::fixed());
+        let mut link_bodies = Vec::with_capacity(robot.links.len());
+        let mut link_colliders = Vec::with_capacity(robot.links.len());
+        for (i, link) in robot.links.iter().enumerate() {
+            let f = frame[i];
+            let body = bodies.insert(
+                RigidBodyBuilder::dynamic()
+                    .translation(Vector::new(f[0] as f32, f[1] as f32, f[2] as f32))
+                    .can_sleep(false),
+            );
+            let [hx, hy, hz] = link.half_extents.map(|h| h as f32);
+            let [cx, cy, cz] = link.box_center.map(|c| c as f32);
+            let collider = colliders.insert_with_parent(
+                ColliderBuilder::cuboid(hx, hy, hz)
+                    .translation(Vector::new(cx, cy, cz))
+                    .mass(link.mass as f32)
+                    .friction(config.friction as f32)
+                    .collision_groups(InteractionGroups::new(ROBOT_GROUP, GROUND_GROUP, InteractionTestMode::And)),
+                body,
+                &mut bodies,
+            );
+            link_bodies.push(body);
+            link_colliders.push(collider);
+        }
+        // Planar floating base: free x, z and pitch; locked y, roll, yaw.
+        let root = GenericJointBuilder::new(JointAxesMask::LIN_Y | JointAxesMask::ANG_X | JointAxesMask::ANG_Z)
+            .local_anchor1(Vector::new(0.0, 0.0, config.start_height as f32))
+            .local_anchor2(Vector::ZERO)
+            .contacts_enabled(false)
+            .build();
+        let root_handle = multibody_joints.insert(anchor, link_bodies[0], root, true).expect("root joint");
+        let mut joint_handles = Vec::with_capacity(6);
+        for j in &robot.joints {
+            let [ax, ay, az] = j.axis.map(|a| a as f32);
+            let [ox, oy, oz] = j.origin.map(|o| o as f32);
+            let joint = RevoluteJointBuilder::new(Vector::new(ax, ay, az))
+                .local_anchor1(Vector::new(ox, oy, oz))
+                .local_anchor2(Vector::ZERO)
+                .limits([j.lower as f32, j.upper as f32])
+                .motor_model(MotorModel::ForceBased)
+                .motor_position(0.0, config.kp as f32, config.kd as f32)
+                .motor_max_force(j.effort as f32)
+                .contacts_enabled(false);
+            let h = multibody_joints.insert(link_bodies[j.parent], link_bodies[j.child], joint, true).expect("joint");
+            joint_handles.push(h);
+        }
+        if let Some((mb, _)) = multibody_joints.get_mut(root_handle) {
+            mb.set_self_contacts_enabled(false);
+        }
+        let foot = |side: usize| link_colliders[robot.joints[side + 2].child];
+        let foot_colliders = [foot(0), foot(3)];
+
+        let params = IntegrationParameters {
+            dt: (1.0 / config.physics_hz) as f32,
+            num_solver_iterations: config.solver_iterations,
+            ..IntegrationParameters::default()
+        };
+        let template = World {
+            bodies,
+            colliders,
+            impulse_joints,
+            multibody_joints,
+            islands: IslandManager::new(),
+            broad_phase: BroadPhaseBvh::new(),
+            narrow_phase: NarrowPhase::new(),
+        };
+        BipedSim { robot, config, template, params, link_bodies, joint_handles, foot_colliders }
+    }
+
+    /// The robot model.
+    pub fn robot(&self) -> &RobotModel {
+        &self.robot
+    }
+
+    /// The episode settings.
+    pub fn config(&self) -> &BipedConfig {
+        &self.config
+    }
+
+    /// A fresh episode: a clone of the template world. `ground_heights` (one per
+    /// `ground_segment`, starting 1 m behind the robot) makes the ground uneven.
+    pub fn episode(&self, ground_heights: &[f64]) -> Episode<'_> {
+        let mut world = self.template.clone();
+        if !ground_heights.is_empty() {
+            let seg = self.config.perturbation.ground_segment;
+            for (i, h) in ground_heights.iter().enumerate() {
+                // A box per segment whose top sits at height h.
+                let x = -1.0 + (i as f64 + 0.5) * seg;
+                let body = world.bodies.insert(RigidBodyBuilder::fixed().translation(Vector::new(
+                    x as f32,
+                    0.0,
+                    (h - 0.5) as f32,
+                )));
+                world.colliders.insert_with_parent(
+                    ColliderBuilder::cuboid((seg / 2.0) as f32, 5.0, 0.5)
+                        .friction(self.config.friction as f32)
+                        .collision_groups(InteractionGroups::new(GROUND_GROUP, ROBOT_GROUP, InteractionTestMode::And)),
+                    body,
+                    &mut world.bodies,
+                );
+            }
+        }
+        Episode {
+            sim: self,
+            world,
+            pipeline: PhysicsPipeline::new(),
+            ccd: CCDSolver::new(),
+            soft_bodies: SoftBodySet::new(),
+            gravity: Vector::new(0.0, 0.0, -9.81),
+            targets: [0.0; 6],
+        }
+    }
+}
+
+/// Rotation of a body about -y, from its quaternion (the body only rotates about y).
+fn pitch_of(rotation: &Rotation) -> f32 {
+    -2.0 * rotation.y.atan2(rotation.w)
+}
+
+/// Wraps an angle to (-pi, pi].
+fn wrap(a: f32) -> f32 {
+    let two_pi = std::f32::consts::TAU;
+    let mut a = a % two_pi;
+    if a > std::f32::consts::PI {
+        a -= two_pi;
+    } else if a <= -std::f32::consts::PI {
+        a += two_pi;
+    }
+    a
+}
+
+impl Episode<'_> {
+    /// Advances one physics step.
+    pub fn step(&mut self) {
+        let w = &mut self.world;
+        self.pipeline.step(
+            self.gravity,
+            &self.sim.params,
+            &mut w.islands,
+            &mut w.broad_phase,
+            &mut w.narrow_phase,
+            &mut w.bodies,
+            &mut w.colliders,
+            &mut w.impulse_joints,
+            &mut w.multibody_joints,
+            &mut self.soft_bodies,
+            &mut self.ccd,
+            &(),
+            &(),
+        );
+    }
+
+    /// Sets the servo target of every joint (rad; clamped to the joint's range).
+    pub fn set_targets(&mut self, targets: &[f64; 6]) {
+        let (kp, kd) = (self.sim.config.kp as f32, self.sim.config.kd as f32);
+        for (i, (&h, j)) in self.sim.joint_handles.iter().zip(&self.sim.robot.joints).enumerate() {
+            let t = targets[i].clamp(j.lower, j.upper);
+            if t == self.targets[i] {
+                continue;
+            }
+            self.targets[i] = t;
+            if let Some((mb, link)) = self.world.multibody_joints.get_mut(h)
+                && let Some(l) = mb.link_mut(link)
+            {
+                l.joint.data.set_motor_position(JointAxis::AngX, t as f32, kp, kd);
+            }
+        }
+    }
+
+    /// The last commanded targets (rad).
+    pub fn targets(&self) -> &[f64; 6] {
+        &self.targets
+    }
+
+    /// Pose of a link.
+    pub fn link_pose(&self, link: usize) -> LinkPose {
+        let b = &self.world.bodies[self.sim.link_bodies[link]];
+        let t = b.translation();
+        LinkPose { x: t.x, z: t.z, pitch: pitch_of(b.rotation()) }
+    }
+
+    /// Poses of every link, in `robot.links` order.
+    pub fn poses(&self) -> Vec<LinkPose> {
+        (0..self.sim.link_bodies.len()).map(|i| self.link_pose(i)).collect()
+    }
+
+    /// Torso linear velocity `(forward, vertical)` in m/s.
+    pub fn torso_velocity(&self) -> (f32, f32) {
+        let v = self.world.bodies[self.sim.link_bodies[0]].linvel();
+        (v.x, v.z)
+    }
+
+    /// Joint angles (rad), in `JOINT_NAMES` order.
+    pub fn joint_angles(&self) -> [f32; 6] {
+        std::array::from_fn(|i| {
+            let j = &self.sim.robot.joints[i];
+            wrap(self.link_pose(j.child).pitch - self.link_pose(j.parent).pitch)
+        })
+    }
+
+    /// Joint angular velocities (rad/s), in `JOINT_NAMES` order.
+    pub fn joint_velocities(&self) -> [f32; 6] {
+        std::array::from_fn(|i| {
+            let j = &self.sim.robot.joints[i];
+            let w = |l: usize| -self.world.bodies[self.sim.link_bodies[l]].angvel().y;
+            w(j.child) - w(j.parent)
+        })
+    }
+
+    /// Whether each foot (right, left) touches the ground.
+    pub fn foot_contacts(&self) -> [bool; 2] {
+        self.sim
+            .foot_colliders
+            .map(|c| self.world.narrow_phase.contact_pairs_with(c).any(|p| p.has_any_active_contact()))
+    }
+
+    /// A horizontal impulse on the torso (N s).
+    pub fn push_torso(&mut self, impulse: f64) {
+        self.world.bodies[self.sim.link_bodies[0]].apply_impulse(Vector::new(impulse as f32, 0.0, 0.0), true);
+    }
+
+    /// Largest linear speed of any link (m/s), for stability checks.
+    pub fn max_speed(&self) -> f32 {
+        self.sim.link_bodies.iter().map(|&h| self.world.bodies[h].linvel().length()).fold(0.0, f32::max)
+    }
+
+    /// Largest distance between a joint's anchor as seen from the parent and from the
+    /// child (m): zero for a perfect joint.
+    pub fn max_joint_error(&self) -> f32 {
+        let mut worst = 0.0f32;
+        for j in &self.sim.robot.joints {
+            let p = &self.world.bodies[self.sim.link_bodies[j.parent]];
+            let c = &self.world.bodies[self.sim.link_bodies[j.child]];
+            let [ox, oy, oz] = j.origin.map(|o| o as f32);
+            let from_parent = *p.position() * Vector::new(ox, oy, oz);
+            let from_child = c.translation();
+            worst = worst.max((from_parent - from_child).length());
+        }
+        worst
+    }
+}

@@ -1,0 +1,122 @@
+//! The biped tasks behind the shared [`Task`] trait: `biped-stand`, `biped-walk`,
+//! `biped-walk-distance`.
+
+use crate::controller::NetworkController;
+use crate::episode::{EpisodeOptions, Trajectory, run_episode};
+use crate::fitness;
+use crate::robot::{RobotError, RobotModel};
+use crate::sim::BipedSim;
+use neatwalk_shared::biped::{self, BipedConfig};
+use neatwalk_shared::{Evaluation, Network, Task};
+
+/// Which fitness a biped episode is scored by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Objective {
+    Stand,
+    Walk,
+    WalkDistance,
+}
+
+impl Objective {
+    /// The objective of a task name, if it is a biped task.
+    pub fn from_task_name(name: &str) -> Option<Objective> {
+        match name {
+            "biped-stand" => Some(Objective::Stand),
+            "biped-walk" => Some(Objective::Walk),
+            "biped-walk-distance" => Some(Objective::WalkDistance),
+            _ => None,
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Objective::Stand => "biped-stand",
+            Objective::Walk => "biped-walk",
+            Objective::WalkDistance => "biped-walk-distance",
+        }
+    }
+}
+
+/// Why a biped task cannot be built.
+#[derive(Debug, thiserror::Error)]
+pub enum BipedTaskError {
+    #[error(transparent)]
+    Config(#[from] biped::BipedConfigError),
+    #[error("task.urdf: cannot read {path}: {source}")]
+    Read { path: String, source: std::io::Error },
+    #[error("task.urdf: {0}")]
+    Robot(#[from] RobotError),
+}
+
+/// A biped task: an objective and a simulator.
+#[derive(Clone)]
+pub struct BipedTask {
+    objective: Objective,
+    sim: BipedSim,
+}
+
+impl BipedTask {
+    /// Builds the task; the URDF is read from `config.urdf`, or the built-in one.
+    pub fn new(objective: Objective, config: BipedConfig) -> Result<BipedTask, BipedTaskError> {
+        config.validate("task")?;
+        let robot = if config.urdf.is_empty() {
+            RobotModel::builtin()
+        } else {
+            let text = std::fs::read_to_string(&config.urdf)
+                .map_err(|source| BipedTaskError::Read { path: config.urdf.clone(), source })?;
+            RobotModel::from_urdf(&text)?
+        };
+        Ok(BipedTask { objective, sim: BipedSim::new(robot, config) })
+    }
+
+    /// The simulator.
+    pub fn sim(&self) -> &BipedSim {
+        &self.sim
+    }
+
+    /// Runs one episode and returns its trajectory (replays record frames).
+    pub fn episode(&self, network: &mut Network, seed: u64, options: EpisodeOptions) -> Trajectory {
+        run_episode(&self.sim, &mut NetworkController { network }, seed, options)
+    }
+
+    /// Scores a trajectory.
+    pub fn score(&self, t: &Trajectory) -> Evaluation {
+        let c = self.sim.config();
+        let mut metrics = fitness::metrics(t);
+        let steps = fitness::steps_per_leg(t);
+        let walked = metrics["distance"] >= 2.0 && steps[0] >= 3 && steps[1] >= 3 && !t.fell;
+        let (fitness, solved) = match self.objective {
+            Objective::Stand => {
+                let f = fitness::stand(t, &c.stand);
+                (f, !t.fell && f >= 43.5)
+            }
+            Objective::Walk => (fitness::walk(t, &c.walk), walked),
+            Objective::WalkDistance => {
+                metrics.insert("upright_distance".into(), fitness::upright_distance(t, &c.walk_distance));
+                (fitness::walk_distance(t, &c.walk_distance), walked)
+            }
+        };
+        // A broken simulation scores 0, never NaN.
+        let fitness = if fitness.is_finite() && !t.nan_seen { fitness } else { 0.0 };
+        Evaluation { fitness, solved, metrics }
+    }
+}
+
+impl Task for BipedTask {
+    fn name(&self) -> &str {
+        self.objective.name()
+    }
+
+    fn input_names(&self) -> Vec<String> {
+        biped::input_names()
+    }
+
+    fn output_names(&self) -> Vec<String> {
+        biped::output_names()
+    }
+
+    fn evaluate(&self, network: &mut Network, seed: u64) -> Evaluation {
+        let t = self.episode(network, seed, EpisodeOptions::default());
+        self.score(&t)
+    }
+}

@@ -1,0 +1,119 @@
+//! The biped through the worker's public API: standing, falling, determinism, replays.
+
+use neatwalk_shared::biped::BipedConfig;
+use neatwalk_shared::{Network, Task};
+use neatwalk_worker::bench::evolved_sized_genome;
+use neatwalk_worker::controller::{HoldController, RandomController};
+use neatwalk_worker::episode::{EpisodeOptions, Trajectory, run_episode};
+use neatwalk_worker::replay::write_gif;
+use neatwalk_worker::robot::RobotModel;
+use neatwalk_worker::sim::BipedSim;
+use neatwalk_worker::task::{BipedTask, Objective};
+use std::hash::{Hash, Hasher};
+
+fn sim(config: BipedConfig) -> BipedSim {
+    BipedSim::new(RobotModel::builtin(), config)
+}
+
+fn hash(t: &Trajectory) -> u64 {
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    for r in &t.records {
+        for v in [r.torso_x, r.torso_z, r.pitch, r.vx, r.leg_angle[0], r.leg_angle[1], r.effort] {
+            v.to_bits().hash(&mut h);
+        }
+        r.contact.hash(&mut h);
+    }
+    h.finish()
+}
+
+#[test]
+fn holding_the_pose_stands_for_the_whole_episode() {
+    let s = sim(BipedConfig::default());
+    let t =
+        run_episode(&s, &mut HoldController([0.0; 6]), 1, EpisodeOptions { check_joints: true, ..Default::default() });
+    assert!(!t.fell);
+    assert_eq!(t.records.len() as u64, t.total_steps);
+    assert_eq!(t.total_steps, 960, "8 s at 120 Hz");
+    let last = t.records.last().unwrap();
+    assert!(last.torso_z > 1.0 && last.pitch.abs() < 0.2, "{last:?}");
+    assert!(last.contact[0] && last.contact[1], "both feet on the ground");
+    assert!(t.max_joint_error < 1e-3, "{}", t.max_joint_error);
+}
+
+#[test]
+fn without_torque_it_falls_and_the_episode_ends() {
+    let s = sim(BipedConfig { kp: 1e-6, kd: 0.0, ..BipedConfig::default() });
+    let t = run_episode(&s, &mut HoldController([0.0; 6]), 1, EpisodeOptions::default());
+    assert!(t.fell);
+    assert!((t.records.len() as u64) < t.total_steps / 2, "{}", t.records.len());
+    assert!(t.records.last().unwrap().torso_z < 0.5);
+}
+
+#[test]
+fn the_same_seed_gives_the_same_trajectory() {
+    let mut config = BipedConfig::default();
+    config.perturbation.push_rate_hz = 1.0;
+    config.perturbation.ground_roughness = 0.03;
+    let s = sim(config);
+    let run = |seed| run_episode(&s, &mut RandomController::new(3, 20), seed, EpisodeOptions::default());
+    assert_eq!(hash(&run(5)), hash(&run(5)));
+    assert_ne!(hash(&run(5)), hash(&run(6)), "another seed: other pushes and ground");
+    // A clone of the simulator (what each worker thread gets) agrees too.
+    let clone = s.clone();
+    let t = run_episode(&clone, &mut RandomController::new(3, 20), 5, EpisodeOptions::default());
+    assert_eq!(hash(&t), hash(&run(5)));
+}
+
+#[test]
+fn a_task_evaluates_networks_with_finite_fitness_and_metrics() {
+    let task = BipedTask::new(Objective::WalkDistance, BipedConfig::default()).unwrap();
+    let mut net = Network::compile(&evolved_sized_genome(10, 3)).unwrap();
+    let a = task.evaluate(&mut net, 9);
+    let b = task.evaluate(&mut net, 9);
+    assert_eq!(a, b);
+    assert!(a.fitness.is_finite());
+    for key in ["distance", "steps_survived", "fell", "mean_abs_pitch", "steps_right", "steps_left", "effort"] {
+        assert!(a.metrics.contains_key(key), "{key}");
+    }
+    let stand = BipedTask::new(Objective::Stand, BipedConfig::default()).unwrap();
+    assert!(stand.evaluate(&mut net, 9).fitness < 50.0);
+}
+
+#[test]
+fn a_bad_task_config_is_refused_with_its_key() {
+    let e = BipedTask::new(Objective::Stand, BipedConfig { physics_hz: 1.0, ..BipedConfig::default() }).err().unwrap();
+    assert!(e.to_string().contains("task.physics_hz"), "{e}");
+    let e =
+        BipedTask::new(Objective::Stand, BipedConfig { urdf: "/nonexistent.urdf".into(), ..BipedConfig::default() })
+            .err()
+            .unwrap();
+    assert!(e.to_string().contains("task.urdf"), "{e}");
+}
+
+#[test]
+fn the_replay_is_a_valid_gif_with_one_frame_per_recorded_pose() {
+    let s = sim(BipedConfig { episode_seconds: 1.0, ..BipedConfig::default() });
+    let t = run_episode(
+        &s,
+        &mut HoldController([0.0; 6]),
+        1,
+        EpisodeOptions { frame_every: Some(5), ..Default::default() },
+    );
+    // 120 steps, a frame every 5 steps, plus the final pose.
+    assert_eq!(t.frames.len(), 120 / 5 + 1);
+    let mut bytes = Vec::new();
+    let written = write_gif(&t, s.robot(), &mut bytes).unwrap();
+    assert_eq!(written, t.frames.len());
+    assert_eq!(&bytes[..6], b"GIF89a");
+    let mut options = gif::DecodeOptions::new();
+    options.set_color_output(gif::ColorOutput::Indexed);
+    let mut decoder = options.read_info(&bytes[..]).unwrap();
+    let mut frames = 0;
+    let mut torso_pixels = 0;
+    while let Some(frame) = decoder.read_next_frame().unwrap() {
+        frames += 1;
+        torso_pixels = frame.buffer.iter().filter(|&&p| p == 2).count();
+    }
+    assert_eq!(frames, t.frames.len());
+    assert!(torso_pixels > 100, "the torso is drawn: {torso_pixels} px");
+}
