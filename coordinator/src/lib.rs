@@ -2,10 +2,24 @@
 //!
 //! | module | concept |
 //! |---|---|
+//! | [`experiment`] | the experiment file: task, seed, budget, NEAT config, strict parsing |
 //! | [`neat`] | the pure, synchronous NEAT engine (config, mutation, crossover, speciation, reproduction, ask/tell) |
 //! | [`local`] | evaluating a generation on local threads (benchmarks, tests) |
+//! | [`auth`] | client and worker bearer tokens |
+//! | [`service`] | the coordinator's state machine (leases, dispatch, resume) and its gRPC services |
+//! | [`results`] | the results folder written from the store |
+//! | [`cli`] | the client commands and the embedded default (`coordinator run`) |
+//! | [`serve`] | the gRPC server: services, health, reflection, tokens, TLS |
+//! | [`store`] | the SQLite store: experiments, results, generations, engine states |
 //! | [`bench`] | the `neat-bench` runs and their summary |
 
+pub mod auth;
 pub mod bench;
+pub mod cli;
+pub mod experiment;
 pub mod local;
 pub mod neat;
+pub mod results;
+pub mod serve;
+pub mod service;
+pub mod store;

@@ -1,0 +1,202 @@
+//! The client commands of the `coordinator` binary, and the embedded default (`run`).
+
+use crate::auth::{Tokens, with_token};
+use crate::serve::{MAX_MESSAGE_BYTES, ServeOptions, serve};
+use anyhow::{Context, bail};
+use neatwalk_proto::v1::{self, experiment_event, experiment_service_client::ExperimentServiceClient};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use tonic::transport::Channel;
+
+/// A connected client.
+pub struct Client {
+    inner: ExperimentServiceClient<Channel>,
+    token: String,
+}
+
+impl Client {
+    /// Connects to `addr` (`http://host:port`).
+    pub async fn connect(addr: &str, token: &str) -> anyhow::Result<Client> {
+        let channel = tonic::transport::Endpoint::from_shared(addr.to_string())?
+            .connect_timeout(Duration::from_secs(5))
+            .connect()
+            .await
+            .with_context(|| format!("cannot reach the coordinator at {addr}"))?;
+        let inner = ExperimentServiceClient::new(channel)
+            .max_decoding_message_size(MAX_MESSAGE_BYTES)
+            .max_encoding_message_size(MAX_MESSAGE_BYTES);
+        Ok(Client { inner, token: token.to_string() })
+    }
+
+    fn req<T>(&self, t: T) -> tonic::Request<T> {
+        with_token(tonic::Request::new(t), &self.token)
+    }
+
+    /// Submits an experiment file's content; returns its id.
+    pub async fn submit(&mut self, toml: &str) -> anyhow::Result<String> {
+        let r = self
+            .inner
+            .submit_experiment(self.req(v1::SubmitExperimentRequest { experiment_toml: toml.to_string() }))
+            .await;
+        match r {
+            Ok(r) => Ok(r.into_inner().experiment_id),
+            Err(s) => bail!("refused ({:?}): {}", s.code(), s.message()),
+        }
+    }
+
+    pub async fn get(&mut self, id: &str) -> anyhow::Result<v1::Experiment> {
+        Ok(self
+            .inner
+            .get_experiment(self.req(v1::GetExperimentRequest { experiment_id: id.into() }))
+            .await?
+            .into_inner())
+    }
+
+    pub async fn list(&mut self) -> anyhow::Result<Vec<v1::Experiment>> {
+        Ok(self.inner.list_experiments(self.req(v1::ListExperimentsRequest {})).await?.into_inner().experiments)
+    }
+
+    pub async fn cancel(&mut self, id: &str) -> anyhow::Result<v1::Experiment> {
+        Ok(self
+            .inner
+            .cancel_experiment(self.req(v1::CancelExperimentRequest { experiment_id: id.into() }))
+            .await?
+            .into_inner())
+    }
+
+    pub async fn best(&mut self, id: &str) -> anyhow::Result<v1::GenomeRecord> {
+        Ok(self
+            .inner
+            .get_best_genome(self.req(v1::GetBestGenomeRequest { experiment_id: id.into() }))
+            .await?
+            .into_inner())
+    }
+
+    /// Follows an experiment to its end, printing one line per generation to stderr.
+    /// Returns the final summary.
+    pub async fn watch(&mut self, id: &str, quiet: bool) -> anyhow::Result<v1::Experiment> {
+        let mut stream = self
+            .inner
+            .watch_experiment(self.req(v1::WatchExperimentRequest { experiment_id: id.into(), from_generation: 0 }))
+            .await?
+            .into_inner();
+        let mut last = None;
+        let mut budget = 0;
+        while let Some(event) = stream.message().await? {
+            match event.event {
+                Some(experiment_event::Event::Generation(s)) if !quiet => {
+                    let of = if budget > 0 { format!("/{budget}") } else { String::new() };
+                    eprintln!(
+                        "gen {:>4}{of}  best {:>10.4}  mean {:>10.4}  species {:>3}  hidden {:>2}  {:>9.0} evals/s",
+                        s.generation,
+                        s.max_fitness,
+                        s.mean_fitness,
+                        s.species,
+                        s.best_hidden_nodes,
+                        s.evaluations_per_second
+                    );
+                }
+                Some(experiment_event::Event::StateChange(e)) => {
+                    budget = e.generations_budget;
+                    let done = e.state != v1::ExperimentState::Running as i32;
+                    last = Some(e);
+                    if done {
+                        break;
+                    }
+                }
+                _ => {}
+            }
+        }
+        last.context("the stream ended without a final state")
+    }
+}
+
+/// Prints an experiment summary (human or JSON).
+pub fn print_summary(e: &v1::Experiment, json: bool) {
+    let state = v1::ExperimentState::try_from(e.state).map_or("unknown", |s| s.as_str_name());
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "experiment_id": e.experiment_id, "name": e.name, "task": e.task, "state": state,
+                "generations_done": e.generations_done, "generations_budget": e.generations_budget,
+                "best_fitness": e.best_fitness, "error": e.error,
+            })
+        );
+    } else {
+        println!(
+            "{}  {:<24} {:<20} {:<28} gen {:>4}/{:<4} best {}{}",
+            e.experiment_id,
+            e.name,
+            e.task,
+            state,
+            e.generations_done,
+            e.generations_budget,
+            e.best_fitness.map_or("-".to_string(), |f| format!("{f:.4}")),
+            if e.error.is_empty() { String::new() } else { format!("  error: {}", e.error) }
+        );
+    }
+}
+
+/// A random token for the embedded run (never leaves the process).
+fn ephemeral_token(salt: u64) -> String {
+    let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
+    let a = neatwalk_shared::seed::splitmix64(t ^ u64::from(std::process::id()) ^ salt);
+    format!("{a:016x}{:016x}", neatwalk_shared::seed::splitmix64(a))
+}
+
+/// The embedded default: a coordinator on a loopback port, `workers` in-process workers
+/// connected to it over gRPC, the experiment run to its budget, results written to `out`.
+pub async fn run_embedded(
+    experiment: &Path,
+    workers: usize,
+    threads: Option<usize>,
+    out: &Path,
+) -> anyhow::Result<serde_json::Value> {
+    let source =
+        std::fs::read_to_string(experiment).with_context(|| format!("cannot read {}", experiment.display()))?;
+    crate::experiment::Experiment::parse(&source).map_err(|e| anyhow::anyhow!("{}: {e}", experiment.display()))?;
+    let data: PathBuf = out.join("store");
+    if data.exists() {
+        std::fs::remove_dir_all(&data)?;
+    }
+    let tokens = Tokens { client: ephemeral_token(1), worker: ephemeral_token(2) };
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+    let addr = format!("http://{}", listener.local_addr()?);
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(serve(
+        listener,
+        ServeOptions { data_dir: data.clone(), tokens: tokens.clone(), tls: None },
+        async move {
+            let _ = stop_rx.await;
+        },
+    ));
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = threads.unwrap_or((cores / workers.max(1)).max(1));
+    let (shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
+    let mut handles = Vec::new();
+    for i in 0..workers {
+        let options = neatwalk_worker::client::WorkerOptions {
+            url: addr.clone(),
+            token: tokens.worker.clone(),
+            threads,
+            name: format!("embedded-{i}"),
+        };
+        handles.push(tokio::spawn(neatwalk_worker::client::run(options, shutdown_rx.clone())));
+    }
+    let mut client = Client::connect(&addr, &tokens.client).await?;
+    let id = client.submit(&source).await?;
+    tracing::info!(experiment = %id, workers, threads, "running");
+    let final_state = client.watch(&id, false).await?;
+    let _ = shutdown_tx.send(true);
+    for h in handles {
+        let _ = tokio::time::timeout(Duration::from_secs(10), h).await;
+    }
+    let _ = stop_tx.send(());
+    let _ = tokio::time::timeout(Duration::from_secs(10), server).await;
+    let summary = crate::results::write(&data, &id, out)?;
+    if final_state.state != v1::ExperimentState::Finished as i32 {
+        bail!("experiment ended as {:?}: {}", v1::ExperimentState::try_from(final_state.state), final_state.error);
+    }
+    Ok(summary)
+}

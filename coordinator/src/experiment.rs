@@ -1,0 +1,207 @@
+//! The experiment file: what a researcher submits.
+//!
+//! ```toml
+//! [experiment]
+//! name = "xor"        # optional, for humans
+//! task = "xor"        # required: xor, dpv, dpnv, biped-stand, biped-walk, biped-walk-distance
+//! seed = 1            # required: the whole run is a function of this seed
+//!
+//! [budget]            # at least one of the two
+//! generations = 100
+//! fitness_target = 15.9
+//!
+//! [neat]              # required: preset + overrides (see neat::config)
+//! preset = "canonical"
+//!
+//! [task]              # biped tasks only: BipedConfig keys
+//! episode_seconds = 8.0
+//!
+//! [evaluation]        # optional
+//! penalty_fitness = 0.0   # given to a genome that failed on 3 workers
+//! ```
+//!
+//! Parsing is strict: every error names its key.
+
+use crate::neat::{ConfigError, NeatConfig};
+use neatwalk_shared::biped::BipedConfig;
+use neatwalk_worker::registry::{self, TaskConfig};
+use serde::{Deserialize, Serialize};
+
+/// `[experiment]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentSection {
+    /// A name for humans.
+    #[serde(default)]
+    pub name: String,
+    /// The task name.
+    pub task: String,
+    /// The experiment seed.
+    pub seed: u64,
+}
+
+/// `[budget]`: the run stops at the first limit reached.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Budget {
+    /// Generations to run.
+    pub generations: Option<u64>,
+    /// Stop once the best fitness reaches this (by the fitness direction).
+    pub fitness_target: Option<f64>,
+}
+
+/// `[evaluation]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvaluationSection {
+    /// Fitness of a genome whose evaluation failed on 3 workers.
+    pub penalty_fitness: f64,
+    /// Attempts before a genome gets the penalty.
+    pub max_attempts: u32,
+}
+
+impl Default for EvaluationSection {
+    fn default() -> Self {
+        EvaluationSection { penalty_fitness: 0.0, max_attempts: 3 }
+    }
+}
+
+/// A parsed, validated experiment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Experiment {
+    pub experiment: ExperimentSection,
+    pub budget: Budget,
+    pub neat: NeatConfig,
+    pub task: TaskConfig,
+    pub evaluation: EvaluationSection,
+    /// The file as submitted.
+    pub source: String,
+}
+
+fn section<T: serde::de::DeserializeOwned>(table: &toml::Table, key: &str) -> Result<Option<T>, ConfigError> {
+    match table.get(key) {
+        None => Ok(None),
+        Some(toml::Value::Table(_)) => {
+            let v = table[key].clone();
+            v.try_into().map(Some).map_err(|e: toml::de::Error| ConfigError::new(key, e.message().trim().to_string()))
+        }
+        Some(other) => Err(ConfigError::new(key, format!("must be a table, got {}", other.type_str()))),
+    }
+}
+
+impl Experiment {
+    /// Parses and validates an experiment file. The task is built once, so an unknown
+    /// task or an unreadable URDF is refused here.
+    pub fn parse(text: &str) -> Result<Experiment, ConfigError> {
+        if text.trim().is_empty() {
+            return Err(ConfigError::new("experiment", "the experiment file is empty"));
+        }
+        let table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| ConfigError::new("(file)", format!("not valid TOML: {}", e.message())))?;
+        for key in table.keys() {
+            if !["experiment", "budget", "neat", "task", "evaluation"].contains(&key.as_str()) {
+                return Err(ConfigError::new(
+                    key.clone(),
+                    "unknown table; expected experiment, budget, neat, task, evaluation",
+                ));
+            }
+        }
+        let experiment: ExperimentSection =
+            section(&table, "experiment")?.ok_or_else(|| ConfigError::new("experiment", "missing required table"))?;
+        let budget: Budget = section(&table, "budget")?.unwrap_or_default();
+        if budget.generations.is_none() && budget.fitness_target.is_none() {
+            return Err(ConfigError::new("budget", "give budget.generations and/or budget.fitness_target"));
+        }
+        if budget.generations == Some(0) {
+            return Err(ConfigError::new("budget.generations", "must be at least 1"));
+        }
+        if budget.fitness_target.is_some_and(|t| !t.is_finite()) {
+            return Err(ConfigError::new("budget.fitness_target", "must be finite"));
+        }
+        let neat_table = match table.get("neat") {
+            Some(toml::Value::Table(t)) => t.clone(),
+            Some(_) => return Err(ConfigError::new("neat", "must be a table")),
+            None => return Err(ConfigError::new("neat", "missing required table (at least `preset`)")),
+        };
+        let neat = NeatConfig::from_table(&neat_table, "neat")?;
+        let evaluation: EvaluationSection = section(&table, "evaluation")?.unwrap_or_default();
+        if !evaluation.penalty_fitness.is_finite() {
+            return Err(ConfigError::new("evaluation.penalty_fitness", "must be finite"));
+        }
+        if evaluation.max_attempts == 0 {
+            return Err(ConfigError::new("evaluation.max_attempts", "must be at least 1"));
+        }
+        if registry::task_shape(&experiment.task).is_none() {
+            return Err(ConfigError::new(
+                "experiment.task",
+                format!("unknown task {:?}; known: {}", experiment.task, registry::TASKS.join(", ")),
+            ));
+        }
+        let biped: Option<BipedConfig> = section(&table, "task")?;
+        let is_biped = experiment.task.starts_with("biped-");
+        let task = TaskConfig {
+            output_activation: neat.output_activation,
+            biped: if is_biped { Some(biped.unwrap_or_default()) } else { biped },
+        };
+        registry::build_task(&experiment.task, &task).map_err(|e| match e.split_once(": ") {
+            Some((key, problem))
+                if key.starts_with('`') || key.starts_with("task") || key.starts_with("experiment") =>
+            {
+                ConfigError::new(key.trim_matches('`'), problem)
+            }
+            _ => ConfigError::new("task", e),
+        })?;
+        Ok(Experiment { experiment, budget, neat, task, evaluation, source: text.to_string() })
+    }
+
+    /// Input and output counts of the task.
+    pub fn shape(&self) -> (u32, u32) {
+        registry::task_shape(&self.experiment.task).expect("validated task")
+    }
+
+    /// The task spec sent to workers, as TOML.
+    pub fn task_toml(&self) -> String {
+        toml::to_string(&self.task).expect("task config serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const XOR: &str =
+        "[experiment]\ntask = \"xor\"\nseed = 1\n[budget]\ngenerations = 10\n[neat]\npreset = \"canonical\"\n";
+
+    #[test]
+    fn a_good_file_parses() {
+        let e = Experiment::parse(XOR).unwrap();
+        assert_eq!(e.shape(), (3, 1));
+        assert_eq!(e.budget.generations, Some(10));
+        let spec: TaskConfig = toml::from_str(&e.task_toml()).unwrap();
+        assert_eq!(spec, e.task);
+    }
+
+    #[test]
+    fn bad_files_name_the_field() {
+        let key = |text: &str| Experiment::parse(text).unwrap_err().key;
+        assert_eq!(key(""), "experiment");
+        assert_eq!(key(&XOR.replace("task = \"xor\"", "task = \"juggle\"")), "experiment.task");
+        assert_eq!(key(&XOR.replace("seed = 1\n", "")), "experiment");
+        assert!(Experiment::parse(&XOR.replace("seed = 1\n", "")).unwrap_err().problem.contains("seed"));
+        assert_eq!(
+            key(&XOR.replace("preset = \"canonical\"", "preset = \"canonical\"\npopulation_size = -5")),
+            "neat.population_size"
+        );
+        assert_eq!(
+            key(&XOR.replace("preset = \"canonical\"", "preset = \"canonical\"\npopulaton = 5")),
+            "neat.populaton"
+        );
+        assert_eq!(key(&XOR.replace("generations = 10", "generations = 0")), "budget.generations");
+        assert_eq!(key(&format!("{XOR}[extra]\na = 1\n")), "extra");
+        assert_eq!(key(&format!("{XOR}[task]\nepisode_seconds = 3.0\n")), "task");
+        let walk = XOR.replace("\"xor\"", "\"biped-walk\"");
+        assert_eq!(key(&format!("{walk}[task]\nphysics_hz = 5.0\n")), "task.physics_hz");
+        assert!(Experiment::parse(&format!("{walk}[task]\nphysics_hz = 240.0\n")).is_ok());
+    }
+}

@@ -1,0 +1,189 @@
+//! `coordinator`: serve, run the embedded default, or talk to a running coordinator.
+
+use anyhow::{Context, bail};
+use clap::{Parser, Subcommand};
+use neatwalk_coordinator::auth::{Tokens, load_token};
+use neatwalk_coordinator::cli::{Client, print_summary, run_embedded};
+use neatwalk_coordinator::serve::{ServeOptions, serve};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(name = "coordinator", version = concat!(env!("CARGO_PKG_VERSION"), " (", env!("NEATWALK_GIT_REV"), ")"), about = "neatwalk coordinator and client")]
+struct Cli {
+    /// Coordinator address for client commands.
+    #[arg(long, global = true, env = "NEATWALK_ADDR", default_value = "http://127.0.0.1:50051")]
+    addr: String,
+    /// Client token for client commands (or NEATWALK_CLIENT_TOKEN).
+    #[arg(long, global = true, env = "NEATWALK_CLIENT_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Serve the experiment and worker services.
+    Serve {
+        #[arg(long, default_value = "0.0.0.0:50051")]
+        listen: String,
+        #[arg(long, default_value = "data")]
+        data: PathBuf,
+        /// File holding the client token (else NEATWALK_CLIENT_TOKEN).
+        #[arg(long)]
+        client_token_file: Option<PathBuf>,
+        /// File holding the worker token (else NEATWALK_WORKER_TOKEN).
+        #[arg(long)]
+        worker_token_file: Option<PathBuf>,
+        /// PEM certificate for TLS (with --tls-key).
+        #[arg(long, requires = "tls_key")]
+        tls_cert: Option<PathBuf>,
+        #[arg(long, requires = "tls_cert")]
+        tls_key: Option<PathBuf>,
+    },
+    /// The embedded default: coordinator + local workers, one experiment, results to --out.
+    Run {
+        experiment: PathBuf,
+        #[arg(long, default_value_t = 2)]
+        workers: usize,
+        /// Threads per worker (default: cores / workers).
+        #[arg(long)]
+        threads: Option<usize>,
+        #[arg(long, default_value = "runs/latest")]
+        out: PathBuf,
+    },
+    /// Submit an experiment file; prints its id.
+    Submit { experiment: PathBuf },
+    /// Follow an experiment until it ends.
+    Watch { id: String },
+    /// One experiment's summary.
+    Status {
+        id: String,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Every experiment.
+    List,
+    /// Stop an experiment.
+    Cancel { id: String },
+    /// Save the best genome of an experiment.
+    Best {
+        id: String,
+        #[arg(long, default_value = "best.json")]
+        out: PathBuf,
+    },
+    /// Check that the coordinator serves (gRPC health); exit 1 if not.
+    Health,
+    /// Write the results folder of an experiment from a store (`--data` of `serve`).
+    Report {
+        id: String,
+        #[arg(long, default_value = "data")]
+        data: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term =
+            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("signal handler");
+        tokio::select! { _ = ctrl_c => {}, _ = term.recv() => {} }
+    }
+    #[cfg(not(unix))]
+    let _ = ctrl_c.await;
+    tracing::info!("shutting down");
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let token = || cli.token.clone().context("a client token is needed: --token or NEATWALK_CLIENT_TOKEN");
+    match cli.command {
+        Command::Serve {
+            ref listen,
+            ref data,
+            ref client_token_file,
+            ref worker_token_file,
+            ref tls_cert,
+            ref tls_key,
+        } => {
+            let client = load_token(client_token_file.as_deref(), "NEATWALK_CLIENT_TOKEN")?
+                .context("no client token: --client-token-file or NEATWALK_CLIENT_TOKEN")?;
+            let worker = load_token(worker_token_file.as_deref(), "NEATWALK_WORKER_TOKEN")?
+                .context("no worker token: --worker-token-file or NEATWALK_WORKER_TOKEN")?;
+            if client == worker {
+                bail!("the client and worker tokens must differ");
+            }
+            let listener =
+                tokio::net::TcpListener::bind(listen).await.with_context(|| format!("cannot listen on {listen}"))?;
+            let tls = tls_cert.clone().zip(tls_key.clone());
+            serve(
+                listener,
+                ServeOptions { data_dir: data.clone(), tokens: Tokens { client, worker }, tls },
+                shutdown_signal(),
+            )
+            .await?;
+        }
+        Command::Run { ref experiment, workers, threads, ref out } => {
+            let summary = run_embedded(experiment, workers, threads, out).await?;
+            println!("{}", serde_json::to_string_pretty(&summary)?);
+            eprintln!("results in {}", out.display());
+        }
+        Command::Submit { ref experiment } => {
+            let text =
+                std::fs::read_to_string(experiment).with_context(|| format!("cannot read {}", experiment.display()))?;
+            let id = Client::connect(&cli.addr, &token()?).await?.submit(&text).await?;
+            println!("{id}");
+        }
+        Command::Watch { ref id } => {
+            let e = Client::connect(&cli.addr, &token()?).await?.watch(id, false).await?;
+            print_summary(&e, false);
+        }
+        Command::Status { ref id, json } => {
+            print_summary(&Client::connect(&cli.addr, &token()?).await?.get(id).await?, json)
+        }
+        Command::List => {
+            for e in Client::connect(&cli.addr, &token()?).await?.list().await? {
+                print_summary(&e, false);
+            }
+        }
+        Command::Cancel { ref id } => {
+            print_summary(&Client::connect(&cli.addr, &token()?).await?.cancel(id).await?, false)
+        }
+        Command::Best { ref id, ref out } => {
+            let r = Client::connect(&cli.addr, &token()?).await?.best(id).await?;
+            let genome =
+                neatwalk_proto::genome_from_proto(&r.genome.unwrap_or_default()).map_err(anyhow::Error::msg)?;
+            let record = serde_json::json!({
+                "experiment_id": r.experiment_id, "generation": r.generation, "genome_id": r.genome_id,
+                "fitness": r.fitness, "metrics": r.metrics.into_iter().collect::<std::collections::BTreeMap<_, _>>(), "genome": genome,
+            });
+            std::fs::write(out, serde_json::to_string_pretty(&record)?)?;
+            eprintln!("best genome (fitness {:?}) written to {}", r.fitness, out.display());
+        }
+        Command::Health => {
+            let channel = tonic::transport::Endpoint::from_shared(cli.addr.clone())?
+                .connect_timeout(std::time::Duration::from_secs(3))
+                .connect()
+                .await
+                .with_context(|| format!("cannot reach {}", cli.addr))?;
+            let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+            let r = health.check(tonic_health::pb::HealthCheckRequest { service: String::new() }).await?.into_inner();
+            if r.status != tonic_health::pb::health_check_response::ServingStatus::Serving as i32 {
+                bail!("not serving ({})", r.status);
+            }
+            println!("serving");
+        }
+        Command::Report { ref id, ref data, ref out } => {
+            let summary = neatwalk_coordinator::results::write(data, id, out)?;
+            println!("{}", serde_json::to_string_pretty(&summary)?);
+        }
+    }
+    Ok(())
+}

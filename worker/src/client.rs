@@ -1,0 +1,242 @@
+//! The worker process: one stream to the coordinator, batches evaluated on local
+//! threads, reconnection with backoff and jitter, and a graceful drain.
+//!
+//! The worker is stateless: it caches tasks by hash for the life of a stream and holds
+//! nothing else. A malformed genome or a panicking evaluation becomes a failure for that
+//! genome; the worker lives on.
+
+use crate::registry::{self, TaskConfig};
+use neatwalk_proto::genome_from_proto;
+use neatwalk_proto::v1::{self, coordinator_message, worker_message, worker_service_client::WorkerServiceClient};
+use neatwalk_shared::{Network, Task};
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::sync::{mpsc, watch};
+use tonic::transport::{Channel, Endpoint};
+
+/// How a worker connects and works.
+#[derive(Clone, Debug)]
+pub struct WorkerOptions {
+    /// `http://host:port` (or `https://`).
+    pub url: String,
+    pub token: String,
+    pub threads: usize,
+    /// A name for the coordinator's logs.
+    pub name: String,
+}
+
+/// Evaluates one batch on `threads` threads; results in job order.
+pub fn evaluate_batch(task: &dyn Task, jobs: &[v1::GenomeJob], threads: usize) -> Vec<v1::GenomeResult> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<v1::GenomeResult>>> = Mutex::new(vec![None; jobs.len()]);
+    std::thread::scope(|s| {
+        for _ in 0..threads.clamp(1, jobs.len().max(1)) {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(job) = jobs.get(i) else { break };
+                    let outcome = evaluate_job(task, job);
+                    results.lock().unwrap_or_else(|p| p.into_inner())[i] =
+                        Some(v1::GenomeResult { genome_id: job.genome_id, outcome: Some(outcome) });
+                }
+            });
+        }
+    });
+    results.into_inner().unwrap_or_else(|p| p.into_inner()).into_iter().flatten().collect()
+}
+
+fn evaluate_job(task: &dyn Task, job: &v1::GenomeJob) -> v1::genome_result::Outcome {
+    use v1::genome_result::Outcome;
+    let genome = match job.genome.as_ref().ok_or("no genome".to_string()).and_then(genome_from_proto) {
+        Ok(g) => g,
+        Err(e) => return Outcome::Failure(format!("malformed genome: {e}")),
+    };
+    let mut network = match Network::compile(&genome) {
+        Ok(n) => n,
+        Err(e) => return Outcome::Failure(format!("malformed genome: {e}")),
+    };
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| task.evaluate(&mut network, job.seed))) {
+        Ok(e) if e.fitness.is_finite() => Outcome::Evaluation(v1::Evaluation {
+            fitness: e.fitness,
+            solved: e.solved,
+            metrics: e.metrics.into_iter().collect(),
+        }),
+        Ok(e) => Outcome::Failure(format!("non-finite fitness {}", e.fitness)),
+        Err(panic) => {
+            let what =
+                panic.downcast_ref::<String>().cloned().or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()));
+            Outcome::Failure(format!("evaluation panicked: {}", what.unwrap_or_default()))
+        }
+    }
+}
+
+async fn connect(url: &str) -> Result<Channel, tonic::transport::Error> {
+    Endpoint::from_shared(url.to_string())?
+        .connect_timeout(Duration::from_secs(5))
+        .tcp_nodelay(true)
+        .http2_keep_alive_interval(Duration::from_secs(10))
+        .connect()
+        .await
+}
+
+fn message(m: worker_message::Message) -> v1::WorkerMessage {
+    v1::WorkerMessage { message: Some(m) }
+}
+
+/// Works until `shutdown` turns true, reconnecting after every lost stream.
+pub async fn run(options: WorkerOptions, mut shutdown: watch::Receiver<bool>) -> anyhow::Result<()> {
+    let mut backoff = Duration::from_millis(100);
+    let mut jitter = neatwalk_shared::seed::splitmix64(std::process::id() as u64);
+    loop {
+        if *shutdown.borrow() {
+            return Ok(());
+        }
+        match session(&options, shutdown.clone()).await {
+            Ok(()) if *shutdown.borrow() => return Ok(()),
+            Ok(()) => backoff = Duration::from_millis(100),
+            Err(e) => tracing::warn!(error = %e, "session ended"),
+        }
+        jitter = neatwalk_shared::seed::splitmix64(jitter);
+        let wait = backoff + Duration::from_millis(jitter % (backoff.as_millis() as u64 + 1));
+        tracing::info!(wait_ms = wait.as_millis() as u64, "reconnecting");
+        tokio::select! {
+            _ = tokio::time::sleep(wait) => {}
+            _ = shutdown.changed() => {}
+        }
+        backoff = (backoff * 2).min(Duration::from_secs(5));
+    }
+}
+
+/// One stream: hello, credit, then assignments until the stream ends or we drain.
+async fn session(options: &WorkerOptions, mut shutdown: watch::Receiver<bool>) -> anyhow::Result<()> {
+    let channel = connect(&options.url).await?;
+    let token: tonic::metadata::MetadataValue<_> = format!("Bearer {}", options.token).parse()?;
+    let mut client = WorkerServiceClient::with_interceptor(channel, move |mut r: tonic::Request<()>| {
+        r.metadata_mut().insert("authorization", token.clone());
+        Ok(r)
+    })
+    .max_decoding_message_size(64 * 1024 * 1024)
+    .max_encoding_message_size(64 * 1024 * 1024);
+    let (tx, rx) = mpsc::channel::<v1::WorkerMessage>(64);
+    tx.send(message(worker_message::Message::Hello(v1::Hello {
+        worker_id: options.name.clone(),
+        tasks: registry::TASKS.iter().map(|t| t.to_string()).collect(),
+        build: format!(
+            "neatwalk {} ({})",
+            env!("CARGO_PKG_VERSION"),
+            option_env!("NEATWALK_GIT_REV").unwrap_or("unknown")
+        ),
+        determinism_domain: registry::determinism_domain(),
+        slots: options.threads as u32,
+    })))
+    .await?;
+    // One batch running, one waiting.
+    tx.send(message(worker_message::Message::Credit(v1::Credit { slots: 2 }))).await?;
+    let mut inbound = client.work(tokio_stream::wrappers::ReceiverStream::new(rx)).await?.into_inner();
+    tracing::info!(url = %options.url, threads = options.threads, "connected");
+
+    let active: Arc<Mutex<BTreeSet<u64>>> = Arc::default();
+    let cancelled: Arc<Mutex<BTreeSet<u64>>> = Arc::default();
+    let heartbeat = {
+        let (tx, active) = (tx.clone(), active.clone());
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_secs(1));
+            loop {
+                tick.tick().await;
+                let lease_ids: Vec<u64> = active.lock().unwrap_or_else(|p| p.into_inner()).iter().copied().collect();
+                if tx.send(message(worker_message::Message::Heartbeat(v1::Heartbeat { lease_ids }))).await.is_err() {
+                    return;
+                }
+            }
+        })
+    };
+    let (work_tx, mut work_rx) = mpsc::unbounded_channel::<(v1::Assignment, Arc<dyn Task>)>();
+    let evaluator = {
+        let (tx, active, cancelled, threads) = (tx.clone(), active.clone(), cancelled.clone(), options.threads);
+        tokio::spawn(async move {
+            while let Some((a, task)) = work_rx.recv().await {
+                if cancelled.lock().unwrap_or_else(|p| p.into_inner()).remove(&a.lease_id) {
+                    active.lock().unwrap_or_else(|p| p.into_inner()).remove(&a.lease_id);
+                    let _ = tx.send(message(worker_message::Message::Credit(v1::Credit { slots: 1 }))).await;
+                    continue;
+                }
+                let lease_id = a.lease_id;
+                let results = tokio::task::spawn_blocking(move || evaluate_batch(task.as_ref(), &a.genomes, threads))
+                    .await
+                    .unwrap_or_default();
+                active.lock().unwrap_or_else(|p| p.into_inner()).remove(&lease_id);
+                if tx
+                    .send(message(worker_message::Message::Result(v1::LeaseResult { lease_id, results })))
+                    .await
+                    .is_err()
+                    || tx.send(message(worker_message::Message::Credit(v1::Credit { slots: 1 }))).await.is_err()
+                {
+                    return;
+                }
+            }
+        })
+    };
+    let mut tasks: BTreeMap<String, Arc<dyn Task>> = BTreeMap::new();
+    let mut draining = false;
+    let outcome = loop {
+        tokio::select! {
+            msg = inbound.message() => {
+                let msg = match msg {
+                    Ok(Some(m)) => m,
+                    Ok(None) => break Ok(()),
+                    Err(status) => break Err(anyhow::anyhow!("coordinator: {}", status.message())),
+                };
+                match msg.message {
+                    Some(coordinator_message::Message::Assignment(a)) => {
+                        if let Some(spec) = &a.task {
+                            let built = toml::from_str::<TaskConfig>(&spec.config_toml)
+                                .map_err(|e| e.to_string())
+                                .and_then(|c| registry::build_task(&spec.name, &c));
+                            match built {
+                                Ok(t) => { tasks.insert(spec.hash.clone(), Arc::from(t)); }
+                                Err(e) => tracing::error!(task = %spec.name, error = %e, "cannot build task"),
+                            }
+                        }
+                        match tasks.get(&a.task_hash) {
+                            Some(task) => {
+                                active.lock().unwrap_or_else(|p| p.into_inner()).insert(a.lease_id);
+                                let _ = work_tx.send((a, task.clone()));
+                            }
+                            None => {
+                                let results = a.genomes.iter().map(|g| v1::GenomeResult {
+                                    genome_id: g.genome_id,
+                                    outcome: Some(v1::genome_result::Outcome::Failure(format!("unknown task hash {}", a.task_hash))),
+                                }).collect();
+                                let _ = tx.send(message(worker_message::Message::Result(v1::LeaseResult { lease_id: a.lease_id, results }))).await;
+                                let _ = tx.send(message(worker_message::Message::Credit(v1::Credit { slots: 1 }))).await;
+                            }
+                        }
+                    }
+                    Some(coordinator_message::Message::Cancel(c)) => {
+                        cancelled.lock().unwrap_or_else(|p| p.into_inner()).insert(c.lease_id);
+                    }
+                    Some(coordinator_message::Message::Drain(_)) => draining = true,
+                    None => {}
+                }
+            }
+            _ = shutdown.changed(), if !draining => {
+                draining = true;
+                tracing::info!("draining: finishing the current batches");
+                let _ = tx.send(message(worker_message::Message::Draining(v1::Draining {}))).await;
+            }
+        }
+        if draining && active.lock().unwrap_or_else(|p| p.into_inner()).is_empty() {
+            break Ok(());
+        }
+    };
+    heartbeat.abort();
+    drop(work_tx);
+    if draining {
+        // Let the last results go out before the stream closes.
+        let _ = tokio::time::timeout(Duration::from_secs(8), evaluator).await;
+    } else {
+        evaluator.abort();
+    }
+    outcome
+}

@@ -1,0 +1,99 @@
+//! `worker`: evaluate genomes for a coordinator, or replay a genome as a GIF.
+
+use anyhow::{Context, bail};
+use clap::{Parser, Subcommand};
+use neatwalk_shared::{Genome, Network};
+use neatwalk_worker::client::{WorkerOptions, run};
+use neatwalk_worker::episode::EpisodeOptions;
+use neatwalk_worker::task::{BipedTask, Objective};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(name = "worker", version = concat!(env!("CARGO_PKG_VERSION"), " (", env!("NEATWALK_GIT_REV"), ")"), about = "neatwalk worker")]
+struct Cli {
+    /// Coordinator URL, e.g. http://coordinator:50051.
+    #[arg(long, env = "NEATWALK_COORDINATOR")]
+    connect: Option<String>,
+    /// Evaluation threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// File holding the worker token (else NEATWALK_WORKER_TOKEN).
+    #[arg(long)]
+    token_file: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Draw a genome's episode as an animated GIF.
+    Replay {
+        /// A genome file the engine writes (`best/gen-NNNN.json`, `best.json`), or a bare genome.
+        #[arg(long)]
+        genome: PathBuf,
+        /// The experiment file (its task and [task] settings).
+        #[arg(long)]
+        experiment: PathBuf,
+        #[arg(long, default_value = "replay.gif")]
+        out: PathBuf,
+        /// Episode seed (default: 0).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+}
+
+fn replay(genome: &PathBuf, experiment: &PathBuf, out: &PathBuf, seed: u64) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(genome).with_context(|| format!("cannot read {}", genome.display()))?;
+    let value: serde_json::Value = serde_json::from_str(&text).context("genome file is not JSON")?;
+    let genome: Genome =
+        serde_json::from_value(value.get("genome").cloned().unwrap_or(value)).context("not a genome file")?;
+    let exp: toml::Table = std::fs::read_to_string(experiment)?.parse().context("experiment file is not TOML")?;
+    let task = exp
+        .get("experiment")
+        .and_then(|e| e.get("task"))
+        .and_then(|t| t.as_str())
+        .context("experiment.task missing")?;
+    let objective =
+        Objective::from_task_name(task).with_context(|| format!("replays are for biped tasks, not {task:?}"))?;
+    let config = match exp.get("task") {
+        Some(t) => t.clone().try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("task: {}", e.message()))?,
+        None => Default::default(),
+    };
+    let task = BipedTask::new(objective, config)?;
+    let mut net = Network::compile(&genome)?;
+    let every = (task.sim().config().physics_hz / 25.0).round().max(1.0) as u32;
+    let t = task.episode(&mut net, seed, EpisodeOptions { frame_every: Some(every), ..Default::default() });
+    let e = task.score(&t);
+    let frames = neatwalk_worker::replay::write_gif(&t, task.sim().robot(), std::fs::File::create(out)?)?;
+    println!("{} frames, fitness {:.3}, distance {:.2} m, fell {}", frames, e.fitness, e.metrics["distance"], t.fell);
+    Ok(())
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    if let Some(Command::Replay { genome, experiment, out, seed }) = &cli.command {
+        return replay(genome, experiment, out, *seed);
+    }
+    let Some(url) = cli.connect else { bail!("give --connect URL (or a subcommand)") };
+    let token = match &cli.token_file {
+        Some(f) => std::fs::read_to_string(f)?.trim().to_string(),
+        None => {
+            std::env::var("NEATWALK_WORKER_TOKEN").context("no worker token: --token-file or NEATWALK_WORKER_TOKEN")?
+        }
+    };
+    let threads = cli.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let name = format!("{}-{}", std::env::var("HOSTNAME").unwrap_or_else(|_| "worker".into()), std::process::id());
+    let (tx, rx) = tokio::sync::watch::channel(false);
+    tokio::spawn(async move {
+        let mut term =
+            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("signal handler");
+        tokio::select! { _ = tokio::signal::ctrl_c() => {}, _ = term.recv() => {} }
+        let _ = tx.send(true);
+    });
+    run(WorkerOptions { url, token, threads, name }, rx).await
+}

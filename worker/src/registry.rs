@@ -1,0 +1,83 @@
+//! Every task a worker serves, built from a task spec (name + TOML config).
+//!
+//! The spec's TOML is `output_activation = "..."` plus, for biped tasks, a `[biped]`
+//! table (`BipedConfig`). The coordinator builds each submitted task once with the same
+//! function, so an unknown task or a bad config is refused at submit, not at evaluation.
+
+use crate::task::{BipedTask, Objective};
+use neatwalk_shared::biped::BipedConfig;
+use neatwalk_shared::double_pole::DoublePole;
+use neatwalk_shared::xor::Xor;
+use neatwalk_shared::{Activation, Task};
+use serde::{Deserialize, Serialize};
+
+/// Every task name this build serves.
+pub const TASKS: [&str; 6] = ["xor", "dpv", "dpnv", "biped-stand", "biped-walk", "biped-walk-distance"];
+
+/// What a worker needs to build a task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskConfig {
+    /// The output nodes' activation (tasks that read an output on [0, 1] rescale from it).
+    pub output_activation: Activation,
+    /// Biped tasks only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub biped: Option<BipedConfig>,
+}
+
+/// Builds a task by name.
+pub fn build_task(name: &str, config: &TaskConfig) -> Result<Box<dyn Task>, String> {
+    let a = config.output_activation;
+    if let Some(objective) = Objective::from_task_name(name) {
+        let biped = config.biped.clone().unwrap_or_default();
+        return BipedTask::new(objective, biped).map(|t| Box::new(t) as Box<dyn Task>).map_err(|e| e.to_string());
+    }
+    if config.biped.is_some() {
+        return Err(format!("task: task {name:?} takes no [task] settings"));
+    }
+    match name {
+        "xor" => Ok(Box::new(Xor { output_activation: a })),
+        "dpv" => Ok(Box::new(DoublePole { velocities: true, output_activation: a })),
+        "dpnv" => Ok(Box::new(DoublePole { velocities: false, output_activation: a })),
+        _ => Err(format!("experiment.task: unknown task {name:?}; known: {}", TASKS.join(", "))),
+    }
+}
+
+/// Input and output counts of a task, without building it.
+pub fn task_shape(name: &str) -> Option<(u32, u32)> {
+    match name {
+        "xor" => Some((3, 1)),
+        "dpv" => Some((7, 1)),
+        "dpnv" => Some((4, 1)),
+        n if Objective::from_task_name(n).is_some() => Some((15, 6)),
+        _ => None,
+    }
+}
+
+/// The determinism domain of this build: results of one experiment must all come from
+/// workers of the same domain (same code, same rapier, same float semantics).
+pub fn determinism_domain() -> String {
+    format!(
+        "neatwalk-{}/rapier3d-0.36/enhanced-determinism/{}-{}",
+        env!("CARGO_PKG_VERSION"),
+        std::env::consts::ARCH,
+        std::env::consts::OS
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_task_builds_and_has_its_shape() {
+        let c = TaskConfig { output_activation: Activation::TwoTanh, biped: None };
+        for name in TASKS {
+            let t = build_task(name, &c).unwrap();
+            let (i, o) = task_shape(name).unwrap();
+            assert_eq!((t.input_names().len() as u32, t.output_names().len() as u32), (i, o), "{name}");
+        }
+        let e = build_task("juggle", &c).err().unwrap();
+        assert!(e.contains("experiment.task") && e.contains("juggle"), "{e}");
+    }
+}
