@@ -166,7 +166,12 @@ pub async fn run_embedded(
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let server = tokio::spawn(serve(
         listener,
-        ServeOptions { data_dir: data.clone(), tokens: tokens.clone(), tls: None },
+        ServeOptions {
+            data_dir: data.clone(),
+            tokens: tokens.clone(),
+            tls: None,
+            lease: crate::service::DEFAULT_LEASE,
+        },
         async move {
             let _ = stop_rx.await;
         },

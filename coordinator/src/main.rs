@@ -39,6 +39,9 @@ enum Command {
         tls_cert: Option<PathBuf>,
         #[arg(long, requires = "tls_cert")]
         tls_key: Option<PathBuf>,
+        /// Lease lifetime without a heartbeat (ms).
+        #[arg(long, default_value_t = 10_000)]
+        lease_ms: u64,
     },
     /// The embedded default: coordinator + local workers, one experiment, results to --out.
     Run {
@@ -112,6 +115,7 @@ async fn main() -> anyhow::Result<()> {
             ref worker_token_file,
             ref tls_cert,
             ref tls_key,
+            lease_ms,
         } => {
             let client = load_token(client_token_file.as_deref(), "NEATWALK_CLIENT_TOKEN")?
                 .context("no client token: --client-token-file or NEATWALK_CLIENT_TOKEN")?;
@@ -125,7 +129,12 @@ async fn main() -> anyhow::Result<()> {
             let tls = tls_cert.clone().zip(tls_key.clone());
             serve(
                 listener,
-                ServeOptions { data_dir: data.clone(), tokens: Tokens { client, worker }, tls },
+                ServeOptions {
+                    data_dir: data.clone(),
+                    tokens: Tokens { client, worker },
+                    tls,
+                    lease: std::time::Duration::from_millis(lease_ms.max(100)),
+                },
                 shutdown_signal(),
             )
             .await?;

@@ -19,6 +19,8 @@ pub struct ServeOptions {
     pub tokens: Tokens,
     /// PEM certificate and key, for TLS.
     pub tls: Option<(PathBuf, PathBuf)>,
+    /// How long a lease lives without a heartbeat.
+    pub lease: std::time::Duration,
 }
 
 /// Accepted connections with Nagle's algorithm off: small result messages would
@@ -40,7 +42,7 @@ pub async fn serve(
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let store = Store::open(&options.data_dir)?;
-    let coordinator = Coordinator::open(store, neatwalk_worker::registry::determinism_domain())?;
+    let coordinator = Coordinator::open(store, neatwalk_worker::registry::determinism_domain(), options.lease)?;
     coordinator.spawn_ticker();
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<ExperimentServiceServer<Coordinator>>().await;

@@ -28,8 +28,8 @@ use tonic::{Request, Response, Status, Streaming};
 
 /// Target wall time of one batch on one worker.
 const BATCH_SECONDS: f64 = 0.3;
-/// A lease lasts this long without a heartbeat.
-const LEASE: Duration = Duration::from_secs(10);
+/// A lease lasts this long without a heartbeat (default; `serve --lease-ms`).
+pub const DEFAULT_LEASE: Duration = Duration::from_secs(10);
 
 /// Where an experiment is.
 #[derive(Debug, Clone, PartialEq)]
@@ -123,6 +123,7 @@ pub struct Inner {
     next_worker: u64,
     round_robin: usize,
     domain: String,
+    lease: Duration,
 }
 
 /// The coordinator: cheap to clone, shared by both services and the lease ticker.
@@ -471,7 +472,7 @@ impl Inner {
                 generation: run.population.generation(),
                 task,
                 task_hash: run.task_hash.clone(),
-                lease_ms: LEASE.as_millis() as u64,
+                lease_ms: self.lease.as_millis() as u64,
                 genomes: jobs,
             })),
         };
@@ -495,7 +496,7 @@ impl Inner {
                 experiment: run_id.to_string(),
                 generation,
                 genomes,
-                deadline: now + LEASE,
+                deadline: now + self.lease,
                 started: now,
                 copied,
             },
@@ -634,7 +635,7 @@ pub fn invalid(e: impl std::fmt::Display) -> Status {
 
 impl Coordinator {
     /// Opens the store and resumes every running experiment exactly where it stopped.
-    pub fn open(store: Store, domain: String) -> anyhow::Result<Coordinator> {
+    pub fn open(store: Store, domain: String, lease: Duration) -> anyhow::Result<Coordinator> {
         let mut inner = Inner {
             store,
             runs: BTreeMap::new(),
@@ -644,6 +645,7 @@ impl Coordinator {
             next_worker: 1,
             round_robin: 0,
             domain,
+            lease,
         };
         for stored in inner.store.experiments()? {
             let experiment = match Experiment::parse(&stored.source) {
@@ -966,7 +968,7 @@ impl v1::worker_service_server::WorkerService for Coordinator {
                         inner.dispatch();
                     }
                     Some(worker_message::Message::Heartbeat(h)) => {
-                        let deadline = Instant::now() + LEASE;
+                        let deadline = Instant::now() + inner.lease;
                         for id in h.lease_ids {
                             if let Some(l) = inner.leases.get_mut(&id).filter(|l| l.worker == wid) {
                                 l.deadline = deadline;

@@ -1,0 +1,221 @@
+//! The service with real processes over real gRPC: determinism whatever the workers do,
+//! crash recovery, tokens, and refusal of bad input.
+
+use neatwalk_proto::v1::{
+    self, experiment_service_client::ExperimentServiceClient, worker_service_client::WorkerServiceClient,
+};
+use neatwalk_tests::{CLIENT_TOKEN, Cluster, WORKER_TOKEN, outcome};
+use std::time::Duration;
+
+const XOR: &str = "[experiment]\nname = \"xor-test\"\ntask = \"xor\"\nseed = 7\n[budget]\ngenerations = 15\n[neat]\npreset = \"canonical\"\n";
+
+/// A short standing run: slow enough (a few seconds) to be interrupted.
+const STAND: &str = "[experiment]\nname = \"stand-test\"\ntask = \"biped-stand\"\nseed = 3\n[budget]\ngenerations = 6\n\
+[neat]\npreset = \"reference\"\npopulation_size = 16\nmax_population = 16\n[task]\nepisode_seconds = 2.0\n";
+
+const LONG: Duration = Duration::from_secs(240);
+
+/// Runs an experiment to its end on `workers` workers and returns its outcome.
+fn clean_run(name: &str, text: &str, workers: usize) -> String {
+    let mut c = Cluster::new(name);
+    c.start_coordinator().unwrap();
+    for _ in 0..workers {
+        c.add_worker(1).unwrap();
+    }
+    let id = c.submit(text).unwrap();
+    c.wait_finished(&id, LONG).unwrap();
+    outcome(&c.report(&id).unwrap()).unwrap()
+}
+
+#[test]
+fn one_two_and_four_workers_give_the_same_run() {
+    let one = clean_run("w1", XOR, 1);
+    assert!(one.lines().count() > 15, "{one}");
+    assert_eq!(clean_run("w2", XOR, 2), one);
+    assert_eq!(clean_run("w4", XOR, 4), one);
+}
+
+#[test]
+fn a_killed_worker_does_not_change_the_run() {
+    let reference = clean_run("kill-ref", STAND, 1);
+    let mut c = Cluster::new("kill-worker");
+    c.start_coordinator().unwrap();
+    c.add_worker(1).unwrap();
+    c.add_worker(1).unwrap();
+    let id = c.submit(STAND).unwrap();
+    c.wait_generations(&id, 1, LONG).unwrap();
+    // SIGKILL the first worker in the middle of the next generation.
+    drop(c.workers.remove(0));
+    c.wait_finished(&id, LONG).unwrap();
+    assert_eq!(outcome(&c.report(&id).unwrap()).unwrap(), reference);
+}
+
+#[test]
+fn a_stopped_worker_past_its_lease_is_not_counted_twice() {
+    let reference = clean_run("stop-ref", STAND, 1);
+    let mut c = Cluster::new("stop-worker");
+    c.lease_ms = 400;
+    c.start_coordinator().unwrap();
+    c.add_worker(1).unwrap();
+    c.add_worker(1).unwrap();
+    let id = c.submit(STAND).unwrap();
+    c.wait_generations(&id, 1, LONG).unwrap();
+    c.workers[0].signal("-STOP");
+    std::thread::sleep(Duration::from_millis(1500));
+    c.workers[0].signal("-CONT");
+    c.wait_finished(&id, LONG).unwrap();
+    assert_eq!(outcome(&c.report(&id).unwrap()).unwrap(), reference);
+}
+
+#[test]
+fn a_killed_coordinator_resumes_identically() {
+    let reference = clean_run("crash-ref", STAND, 1);
+    let mut c = Cluster::new("crash");
+    c.start_coordinator().unwrap();
+    c.add_worker(2).unwrap();
+    let id = c.submit(STAND).unwrap();
+    c.wait_generations(&id, 2, LONG).unwrap();
+    // kill -9, then a new coordinator on the same data dir and port.
+    drop(c.coordinator.take());
+    c.start_coordinator().unwrap();
+    c.wait_finished(&id, LONG).unwrap();
+    assert_eq!(outcome(&c.report(&id).unwrap()).unwrap(), reference);
+}
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap()
+}
+
+fn bearer<T>(t: T, token: Option<&str>) -> tonic::Request<T> {
+    let mut r = tonic::Request::new(t);
+    if let Some(token) = token {
+        r.metadata_mut().insert("authorization", format!("Bearer {token}").parse().unwrap());
+    }
+    r
+}
+
+#[test]
+fn tokens_are_checked() {
+    let mut c = Cluster::new("auth");
+    c.start_coordinator().unwrap();
+    runtime().block_on(async {
+        let mut client = ExperimentServiceClient::connect(c.addr()).await.unwrap();
+        let code = |r: Result<tonic::Response<v1::ListExperimentsResponse>, tonic::Status>| {
+            r.map(|_| ()).map_err(|s| s.code())
+        };
+        assert_eq!(
+            code(client.list_experiments(bearer(v1::ListExperimentsRequest {}, None)).await),
+            Err(tonic::Code::Unauthenticated)
+        );
+        assert_eq!(
+            code(client.list_experiments(bearer(v1::ListExperimentsRequest {}, Some("nope"))).await),
+            Err(tonic::Code::Unauthenticated)
+        );
+        assert_eq!(
+            code(client.list_experiments(bearer(v1::ListExperimentsRequest {}, Some(WORKER_TOKEN))).await),
+            Err(tonic::Code::PermissionDenied)
+        );
+        assert_eq!(
+            code(client.list_experiments(bearer(v1::ListExperimentsRequest {}, Some(CLIENT_TOKEN))).await),
+            Ok(())
+        );
+        let mut worker = WorkerServiceClient::connect(c.addr()).await.unwrap();
+        let hello = tokio_stream::iter(vec![v1::WorkerMessage {
+            message: Some(v1::worker_message::Message::Hello(v1::Hello::default())),
+        }]);
+        let status = worker.work(bearer(hello, Some(CLIENT_TOKEN))).await.unwrap_err();
+        assert_eq!(status.code(), tonic::Code::PermissionDenied);
+    });
+}
+
+#[test]
+fn malformed_experiments_are_refused_with_the_field() {
+    let mut c = Cluster::new("malformed");
+    c.start_coordinator().unwrap();
+    let cases = [
+        (XOR.replace("preset = \"canonical\"", "preset = \"canonical\"\npopulation_size = -4"), "neat.population_size"),
+        (XOR.replace("seed = 7", "seed = 7\nsed = 8"), "sed"),
+        (XOR.replace("task = \"xor\"", "task = \"juggling\""), "experiment.task"),
+        (String::new(), "empty"),
+        (format!("{}[task]\nphysics_hz = 3.0\n", XOR.replace("\"xor\"", "\"biped-walk\"")), "task.physics_hz"),
+    ];
+    for (text, field) in cases {
+        let e = c.submit(&text).unwrap_err().to_string();
+        assert!(e.contains("InvalidArgument") && e.contains(field), "{field}: {e}");
+    }
+    // The coordinator is still up and accepts a good one.
+    assert!(c.submit(XOR).is_ok());
+}
+
+#[test]
+fn nan_unknown_leases_and_duplicates_from_a_worker_are_handled() {
+    let reference = clean_run("bad-worker-ref", XOR, 1);
+    let mut c = Cluster::new("bad-worker");
+    c.start_coordinator().unwrap();
+    let id = c.submit(XOR).unwrap();
+    runtime().block_on(async {
+        // A hand-written worker: answers its first lease with NaN for every genome, sends
+        // a result for a lease that does not exist, and answers its second lease twice.
+        let mut worker = WorkerServiceClient::connect(c.addr()).await.unwrap();
+        let (tx, rx) = tokio::sync::mpsc::channel(16);
+        let send = |m| v1::WorkerMessage { message: Some(m) };
+        tx.send(send(v1::worker_message::Message::Hello(v1::Hello {
+            worker_id: "bad".into(),
+            tasks: vec!["xor".into()],
+            determinism_domain: neatwalk_worker::registry::determinism_domain(),
+            slots: 1,
+            ..Default::default()
+        })))
+        .await
+        .unwrap();
+        tx.send(send(v1::worker_message::Message::Credit(v1::Credit { slots: 1 }))).await.unwrap();
+        let mut inbound = worker
+            .work(bearer(tokio_stream::wrappers::ReceiverStream::new(rx), Some(WORKER_TOKEN)))
+            .await
+            .unwrap()
+            .into_inner();
+        let task = neatwalk_worker::registry::build_task(
+            "xor",
+            &neatwalk_worker::registry::TaskConfig {
+                output_activation: neatwalk_shared::Activation::SteepSigmoid,
+                biped: None,
+            },
+        )
+        .unwrap();
+        for round in 0..2 {
+            let Some(v1::CoordinatorMessage { message: Some(v1::coordinator_message::Message::Assignment(a)) }) =
+                inbound.message().await.unwrap()
+            else {
+                panic!("expected an assignment");
+            };
+            let results: Vec<v1::GenomeResult> = if round == 0 {
+                a.genomes
+                    .iter()
+                    .map(|g| v1::GenomeResult {
+                        genome_id: g.genome_id,
+                        outcome: Some(v1::genome_result::Outcome::Evaluation(v1::Evaluation {
+                            fitness: f64::NAN,
+                            ..Default::default()
+                        })),
+                    })
+                    .collect()
+            } else {
+                neatwalk_worker::client::evaluate_batch(task.as_ref(), &a.genomes, 1)
+            };
+            let result = v1::LeaseResult { lease_id: a.lease_id, results: results.clone() };
+            tx.send(send(v1::worker_message::Message::Result(result.clone()))).await.unwrap();
+            tx.send(send(v1::worker_message::Message::Result(v1::LeaseResult { lease_id: 987_654, results })))
+                .await
+                .unwrap();
+            if round == 1 {
+                tx.send(send(v1::worker_message::Message::Result(result))).await.unwrap();
+            }
+            tx.send(send(v1::worker_message::Message::Credit(v1::Credit { slots: 1 }))).await.unwrap();
+        }
+        drop(tx);
+    });
+    // Real workers finish the run; it must equal the clean one.
+    c.add_worker(1).unwrap();
+    c.wait_finished(&id, LONG).unwrap();
+    assert_eq!(outcome(&c.report(&id).unwrap()).unwrap(), reference);
+}
