@@ -61,7 +61,7 @@ pub fn run_once(task: &dyn Task, config: &NeatConfig, seed: u64, max_evaluations
             .filter(|(_, e)| e.solved)
             .max_by(|a, b| a.1.fitness.total_cmp(&b.1.fitness).then(b.0.cmp(&a.0)));
         if let Some((id, e)) = candidate {
-            let member = population.members().iter().find(|m| m.id == *id).expect("member");
+            let member = population.member(*id).expect("member");
             let mut net = Network::compile(&member.genome).expect("valid");
             let verified = task.verify_solution(&mut net, e);
             if verified.solved {

@@ -145,6 +145,68 @@ fn ephemeral_token(salt: u64) -> String {
     format!("{a:016x}{:016x}", neatwalk_shared::seed::splitmix64(a))
 }
 
+/// A coordinator serving on a loopback port inside this process, with workers that
+/// connect to it over gRPC like remote ones.
+pub struct Embedded {
+    pub addr: String,
+    pub tokens: Tokens,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    server: Option<tokio::task::JoinHandle<anyhow::Result<()>>>,
+    shutdown_workers: tokio::sync::watch::Sender<bool>,
+    workers: Vec<tokio::task::JoinHandle<anyhow::Result<()>>>,
+}
+
+impl Embedded {
+    /// Starts a coordinator whose store is `data`.
+    pub async fn start(data: &Path) -> anyhow::Result<Embedded> {
+        let tokens = Tokens { client: ephemeral_token(1), worker: ephemeral_token(2) };
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+        let addr = format!("http://{}", listener.local_addr()?);
+        let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let options = ServeOptions {
+            data_dir: data.to_path_buf(),
+            tokens: tokens.clone(),
+            tls: None,
+            lease: crate::service::DEFAULT_LEASE,
+        };
+        let server = tokio::spawn(serve(listener, options, async move {
+            let _ = stop_rx.await;
+        }));
+        let (shutdown_workers, _) = tokio::sync::watch::channel(false);
+        Ok(Embedded { addr, tokens, stop: Some(stop), server: Some(server), shutdown_workers, workers: Vec::new() })
+    }
+
+    /// Starts an in-process worker with `threads` evaluation threads.
+    pub fn spawn_worker(&mut self, threads: usize, name: &str) {
+        let options = neatwalk_worker::client::WorkerOptions {
+            url: self.addr.clone(),
+            token: self.tokens.worker.clone(),
+            threads,
+            name: name.to_string(),
+        };
+        self.workers.push(tokio::spawn(neatwalk_worker::client::run(options, self.shutdown_workers.subscribe())));
+    }
+
+    /// A client with the client token.
+    pub async fn client(&self) -> anyhow::Result<Client> {
+        Client::connect(&self.addr, &self.tokens.client).await
+    }
+
+    /// Drains the workers and stops the coordinator.
+    pub async fn shutdown(mut self) {
+        let _ = self.shutdown_workers.send(true);
+        for h in self.workers.drain(..) {
+            let _ = tokio::time::timeout(Duration::from_secs(10), h).await;
+        }
+        if let Some(stop) = self.stop.take() {
+            let _ = stop.send(());
+        }
+        if let Some(server) = self.server.take() {
+            let _ = tokio::time::timeout(Duration::from_secs(10), server).await;
+        }
+    }
+}
+
 /// The embedded default: a coordinator on a loopback port, `workers` in-process workers
 /// connected to it over gRPC, the experiment run to its budget, results written to `out`.
 pub async fn run_embedded(
@@ -160,45 +222,17 @@ pub async fn run_embedded(
     if data.exists() {
         std::fs::remove_dir_all(&data)?;
     }
-    let tokens = Tokens { client: ephemeral_token(1), worker: ephemeral_token(2) };
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
-    let addr = format!("http://{}", listener.local_addr()?);
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(serve(
-        listener,
-        ServeOptions {
-            data_dir: data.clone(),
-            tokens: tokens.clone(),
-            tls: None,
-            lease: crate::service::DEFAULT_LEASE,
-        },
-        async move {
-            let _ = stop_rx.await;
-        },
-    ));
+    let mut cluster = Embedded::start(&data).await?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let threads = threads.unwrap_or((cores / workers.max(1)).max(1));
-    let (shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
-    let mut handles = Vec::new();
     for i in 0..workers {
-        let options = neatwalk_worker::client::WorkerOptions {
-            url: addr.clone(),
-            token: tokens.worker.clone(),
-            threads,
-            name: format!("embedded-{i}"),
-        };
-        handles.push(tokio::spawn(neatwalk_worker::client::run(options, shutdown_rx.clone())));
+        cluster.spawn_worker(threads, &format!("embedded-{i}"));
     }
-    let mut client = Client::connect(&addr, &tokens.client).await?;
+    let mut client = cluster.client().await?;
     let id = client.submit(&source).await?;
     tracing::info!(experiment = %id, workers, threads, "running");
     let final_state = client.watch(&id, false).await?;
-    let _ = shutdown_tx.send(true);
-    for h in handles {
-        let _ = tokio::time::timeout(Duration::from_secs(10), h).await;
-    }
-    let _ = stop_tx.send(());
-    let _ = tokio::time::timeout(Duration::from_secs(10), server).await;
+    cluster.shutdown().await;
     let summary = crate::results::write(&data, &id, out)?;
     if final_state.state != v1::ExperimentState::Finished as i32 {
         bail!("experiment ended as {:?}: {}", v1::ExperimentState::try_from(final_state.state), final_state.error);

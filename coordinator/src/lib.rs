@@ -12,6 +12,7 @@
 //! | [`serve`] | the gRPC server: services, health, reflection, tokens, TLS |
 //! | [`store`] | the SQLite store: experiments, results, generations, engine states |
 //! | [`bench`] | the `neat-bench` runs and their summary |
+//! | [`service_bench`] | the `service-bench` measurements (dispatch, scaling, idle connections) |
 
 pub mod auth;
 pub mod bench;
@@ -22,4 +23,5 @@ pub mod neat;
 pub mod results;
 pub mod serve;
 pub mod service;
+pub mod service_bench;
 pub mod store;

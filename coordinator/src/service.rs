@@ -232,7 +232,7 @@ impl Inner {
         if run.state != RunState::Running || run.population.generation() != generation {
             return true; // a late answer for a finished generation: dropped
         }
-        if !run.population.members().iter().any(|m| m.id == genome_id) {
+        if run.population.member(genome_id).is_none() {
             tracing::warn!(experiment = run_id, genome_id, "result for a genome not in the generation: dropped");
             return true;
         }
@@ -260,7 +260,11 @@ impl Inner {
                     Err(err) => tracing::error!(%err, "engine refused a result"),
                 }
                 run.accepted.insert(genome_id, e);
-                run.queue.retain(|&g| g != genome_id);
+                // Only a re-queued genome can still be in the queue (rare): skip the scan
+                // when its attempts are zero.
+                if run.attempts.get(&genome_id).is_some_and(|&a| a > 0) {
+                    run.queue.retain(|&g| g != genome_id);
+                }
             }
             Err(reason) => {
                 let attempts = run.attempts.entry(genome_id).or_insert(0);
@@ -310,7 +314,7 @@ impl Inner {
             }
         };
         let wall = run.generation_started.elapsed().as_secs_f64();
-        let best = run.population.members().iter().find(|m| m.id == stats.best_id).cloned().expect("best member");
+        let best = run.population.member(stats.best_id).cloned().expect("best member");
         let best_eval = run.accepted.get(&best.id).cloned().unwrap_or_default();
         let proto_stats = v1::GenerationStats {
             generation: stats.generation,
@@ -450,7 +454,7 @@ impl Inner {
         let worker = self.workers.get_mut(&wid).expect("worker");
         let jobs = genomes
             .iter()
-            .filter_map(|g| run.population.members().iter().find(|m| m.id == *g))
+            .filter_map(|g| run.population.member(*g))
             .map(|m| v1::GenomeJob {
                 genome_id: m.id,
                 seed: run.population.evaluation_seed(m.id),
@@ -689,6 +693,10 @@ impl Coordinator {
                         v1::Evaluation { fitness: r.fitness, solved: false, metrics: metrics.into_iter().collect() };
                     // Re-accepting writes the same row again (INSERT OR IGNORE).
                     inner.accept(&stored.id, generation, r.genome_id, Ok(e));
+                }
+                if let Some(run) = inner.runs.get_mut(&stored.id) {
+                    let accepted = &run.accepted;
+                    run.queue.retain(|g| !accepted.contains_key(g));
                 }
                 inner.maybe_finish_generation(&stored.id);
             } else {

@@ -197,6 +197,11 @@ impl Population {
         &self.members
     }
 
+    /// The member with this id (ids are sorted: a binary search).
+    pub fn member(&self, genome_id: u64) -> Option<&Member> {
+        self.members.binary_search_by_key(&genome_id, |m| m.id).ok().map(|i| &self.members[i])
+    }
+
     /// The species of the current generation.
     pub fn species(&self) -> &[Species] {
         &self.species
