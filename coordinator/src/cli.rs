@@ -82,12 +82,22 @@ impl Client {
             .into_inner();
         let mut last = None;
         let mut budget = 0;
+        let started = std::time::Instant::now();
+        let mut seen = 0u64;
         while let Some(event) = stream.message().await? {
             match event.event {
                 Some(experiment_event::Event::Generation(s)) if !quiet => {
+                    seen += 1;
                     let of = if budget > 0 { format!("/{budget}") } else { String::new() };
+                    // The ETA counts only generations seen live (replayed ones cost nothing).
+                    let eta = if budget > s.generation + 1 && seen > 1 {
+                        let per = started.elapsed().as_secs_f64() / seen as f64;
+                        format!("  eta {:.0} s", per * (budget - s.generation - 1) as f64)
+                    } else {
+                        String::new()
+                    };
                     eprintln!(
-                        "gen {:>4}{of}  best {:>10.4}  mean {:>10.4}  species {:>3}  hidden {:>2}  {:>9.0} evals/s",
+                        "gen {:>4}{of}  best {:>10.4}  mean {:>10.4}  species {:>3}  hidden {:>2}  {:>9.0} evals/s{eta}",
                         s.generation,
                         s.max_fitness,
                         s.mean_fitness,

@@ -101,10 +101,7 @@ async fn shutdown_signal() {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
-        .with_writer(std::io::stderr)
-        .init();
+    neatwalk_worker::logging::init("info");
     let cli = Cli::parse();
     let token = || cli.token.clone().context("a client token is needed: --token or NEATWALK_CLIENT_TOKEN");
     match cli.command {

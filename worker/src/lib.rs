@@ -12,12 +12,14 @@
 //! | [`replay`] | an episode drawn as an animated GIF |
 //! | [`client`] | the worker process: stream, batches, reconnection, drain |
 //! | [`bench`] | the `sim-bench` measurements |
+//! | [`logging`] | the tracing set-up every binary shares |
 
 pub mod bench;
 pub mod client;
 pub mod controller;
 pub mod episode;
 pub mod fitness;
+pub mod logging;
 pub mod registry;
 pub mod replay;
 pub mod robot;

@@ -71,10 +71,7 @@ fn replay(genome: &PathBuf, experiment: &PathBuf, out: &PathBuf, seed: u64) -> a
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
-        .with_writer(std::io::stderr)
-        .init();
+    neatwalk_worker::logging::init("info");
     let cli = Cli::parse();
     if let Some(Command::Replay { genome, experiment, out, seed }) = &cli.command {
         return replay(genome, experiment, out, *seed);

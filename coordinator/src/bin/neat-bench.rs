@@ -33,10 +33,7 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
-        .with_writer(std::io::stderr)
-        .init();
+    neatwalk_worker::logging::init("warn");
     let preset = match args.preset.as_str() {
         "reference" => Preset::Reference,
         "canonical" => Preset::Canonical,

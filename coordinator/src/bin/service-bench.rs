@@ -5,10 +5,7 @@ use neatwalk_coordinator::service_bench;
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
-        .with_writer(std::io::stderr)
-        .init();
+    neatwalk_worker::logging::init("warn");
     let (rate, local_us) = service_bench::dispatch(20_000, 6).await?;
     let overhead_us = 1e6 / rate - local_us;
     println!(

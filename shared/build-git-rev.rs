@@ -1,4 +1,5 @@
-//! Stamps the git revision into `--version`.
+//! The build script of the `coordinator` and `worker` crates: stamps the git revision
+//! into `--version` (`NEATWALK_GIT_REV` when building outside a checkout, e.g. in an image).
 fn main() {
     let rev = std::process::Command::new("git")
         .args(["rev-parse", "--short=12", "HEAD"])
