@@ -7,6 +7,7 @@
 //! | [`local`] | evaluating a generation on local threads (benchmarks, tests) |
 //! | [`auth`] | client and worker bearer tokens |
 //! | [`service`] | the coordinator's state machine (leases, dispatch, resume) and its gRPC services |
+//! | [`export`] | an evolved network as a dependency-free C99 or Rust function |
 //! | [`results`] | the results folder written from the store |
 //! | [`cli`] | the client commands and the embedded default (`coordinator run`) |
 //! | [`serve`] | the gRPC server: services, health, reflection, tokens, TLS |
@@ -18,6 +19,7 @@ pub mod auth;
 pub mod bench;
 pub mod cli;
 pub mod experiment;
+pub mod export;
 pub mod local;
 pub mod neat;
 pub mod results;

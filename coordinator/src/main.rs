@@ -76,6 +76,18 @@ enum Command {
     },
     /// Check that the coordinator serves (gRPC health); exit 1 if not.
     Health,
+    /// Export a genome file as a dependency-free controller: C99, Rust, or plain JSON.
+    Export {
+        genome: PathBuf,
+        #[arg(long, default_value = "c")]
+        format: String,
+        /// Function name.
+        #[arg(long, default_value = "neatwalk_controller")]
+        name: String,
+        /// Output file (default: stdout).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Write the results folder of an experiment from a store (`--data` of `serve`).
     Report {
         id: String,
@@ -185,6 +197,13 @@ async fn main() -> anyhow::Result<()> {
                 bail!("not serving ({})", r.status);
             }
             println!("serving");
+        }
+        Command::Export { ref genome, ref format, ref name, ref out } => {
+            let text = neatwalk_coordinator::export::from_file(genome, format, name)?;
+            match out {
+                Some(path) => std::fs::write(path, text)?,
+                None => print!("{text}"),
+            }
         }
         Command::Report { ref id, ref data, ref out } => {
             let summary = neatwalk_coordinator::results::write(data, id, out)?;

@@ -337,6 +337,7 @@ impl Inner {
         let best_fitness = best.fitness.expect("complete");
         let best_record = serde_json::json!({
             "experiment_id": run_id,
+            "task": run.experiment.experiment.task,
             "generation": stats.generation,
             "genome_id": best.id,
             "fitness": best_fitness,

@@ -113,6 +113,18 @@ pub fn run(config: &BipedConfig, random_episodes: usize) -> serde_json::Value {
     }
     let us_net = start.elapsed().as_secs_f64() * 1e6 / net_steps.max(1) as f64;
 
+    // The controller alone: ns per activation of the 20-hidden walker network.
+    let mut inputs = [0.0f64; 15];
+    let mut outputs = [0.0f64; 6];
+    let activations = 1_000_000;
+    let start = Instant::now();
+    for k in 0..activations {
+        inputs[k % 15] = (k % 7) as f64 * 0.1 - 0.3;
+        net.activate(std::hint::black_box(&inputs), &mut outputs);
+        std::hint::black_box(&outputs);
+    }
+    let ns_per_activation = start.elapsed().as_secs_f64() * 1e9 / activations as f64;
+
     // Scaling: the same random episodes on one thread, then split over two.
     let batch = 16;
     let one = Instant::now();
@@ -141,6 +153,7 @@ pub fn run(config: &BipedConfig, random_episodes: usize) -> serde_json::Value {
     println!("{:<28} {:>10.2} {:>12.2}", "hold standing pose", us_hold, ms_hold);
     println!("{:<28} {:>10.2} {:>12.2}", "random targets", us_random, ms_random);
     println!("{:<28} {:>10.2} {:>12.2}", "network 15-6, 20 hidden", us_net, median(&net_ms));
+    println!("network activation (15-6, 20 hidden, {} genes): {ns_per_activation:.1} ns", genome.enabled_count());
     println!(
         "stood 60 s: {stood_60s} (final torso z {:.3} m, pitch {:.3} rad), max joint error {:.2e} m",
         last.torso_z, last.pitch, stand.max_joint_error
@@ -164,5 +177,6 @@ pub fn run(config: &BipedConfig, random_episodes: usize) -> serde_json::Value {
         "max_link_speed": max_speed,
         "random_episodes": random_episodes,
         "two_thread_speedup": one / two,
+        "ns_per_network_activation": ns_per_activation,
     })
 }
