@@ -8,6 +8,7 @@
 //! | [`auth`] | client and worker bearer tokens |
 //! | [`service`] | the coordinator's state machine (leases, dispatch, resume) and its gRPC services |
 //! | [`export`] | an evolved network as a dependency-free C99 or Rust function |
+//! | [`plot`] | hand-written SVG line charts that carry their data |
 //! | [`results`] | the results folder written from the store |
 //! | [`cli`] | the client commands and the embedded default (`coordinator run`) |
 //! | [`serve`] | the gRPC server: services, health, reflection, tokens, TLS |
@@ -22,6 +23,7 @@ pub mod experiment;
 pub mod export;
 pub mod local;
 pub mod neat;
+pub mod plot;
 pub mod results;
 pub mod serve;
 pub mod service;

@@ -3,8 +3,8 @@
 //! `experiment.toml` (as submitted), `stats.csv` (one row per generation),
 //! `best/gen-NNNN.json` (each generation's best genome, with fitness and metrics: the
 //! format `worker replay` and `coordinator export` read), `population-final.json` (the
-//! last finished generation's genomes, re-loadable as a seed population) and
-//! `summary.json`.
+//! last finished generation's genomes, re-loadable as a seed population),
+//! `fitness.svg` (max / mean / min per generation) and `summary.json`.
 
 use crate::service::stats_from_json;
 use crate::store::Store;
@@ -68,6 +68,26 @@ pub fn write(data_dir: &Path, experiment_id: &str, out: &Path) -> anyhow::Result
         }
     }
     std::fs::write(out.join("stats.csv"), csv)?;
+    let stats: Vec<_> = generations
+        .iter()
+        .map(|(_, s, _)| serde_json::from_str(s).map(|v| stats_from_json(&v)))
+        .collect::<Result<_, _>>()?;
+    let curve = |name, colour, f: fn(&neatwalk_proto::v1::GenerationStats) -> f64| crate::plot::Series {
+        name,
+        colour,
+        values: stats.iter().map(f).collect(),
+    };
+    let title = format!("{experiment_id}: fitness per generation");
+    let chart = crate::plot::line_chart(
+        &title,
+        "fitness",
+        &[
+            curve("max", "#c0392b", |s| s.max_fitness),
+            curve("mean", "#2471a3", |s| s.mean_fitness),
+            curve("min", "#7f8c8d", |s| s.min_fitness),
+        ],
+    );
+    std::fs::write(out.join("fitness.svg"), chart)?;
     if let Some((_, state)) = store.last_state(experiment_id)? {
         let p = crate::neat::Population::from_json(&state).context("the stored engine state is corrupt")?;
         let genomes: Vec<_> = p.members().iter().map(|m| &m.genome).collect();

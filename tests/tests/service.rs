@@ -219,3 +219,36 @@ fn nan_unknown_leases_and_duplicates_from_a_worker_are_handled() {
     c.wait_finished(&id, LONG).unwrap();
     assert_eq!(outcome(&c.report(&id).unwrap()).unwrap(), reference);
 }
+
+#[test]
+fn the_results_folder_has_its_files_and_the_plot_matches_the_stats() {
+    let mut c = Cluster::new("results");
+    c.start_coordinator().unwrap();
+    c.add_worker(1).unwrap();
+    let id = c.submit(XOR).unwrap();
+    c.wait_finished(&id, LONG).unwrap();
+    let dir = c.report(&id).unwrap();
+    for f in [
+        "experiment.toml",
+        "stats.csv",
+        "best.json",
+        "population-final.json",
+        "summary.json",
+        "fitness.svg",
+        "best/gen-0000.json",
+    ] {
+        assert!(dir.join(f).exists(), "{f}");
+    }
+    let csv = std::fs::read_to_string(dir.join("stats.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "max_fitness").unwrap();
+    let max: Vec<f64> = csv.lines().skip(1).map(|l| l.split(',').nth(col).unwrap().parse().unwrap()).collect();
+    assert_eq!(max.len(), 15);
+    let svg = std::fs::read_to_string(dir.join("fitness.svg")).unwrap();
+    let start = svg.find("data-name=\"max\" data-values=\"").unwrap() + "data-name=\"max\" data-values=\"".len();
+    let drawn: Vec<f64> = svg[start..].split('"').next().unwrap().split(' ').map(|v| v.parse().unwrap()).collect();
+    assert_eq!(drawn, max, "the plotted maxima are the stats' maxima");
+    let population: Vec<neatwalk_shared::Genome> =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("population-final.json")).unwrap()).unwrap();
+    assert_eq!(population.len(), 150);
+}
