@@ -87,7 +87,8 @@ impl Cluster {
             .args(["--lease-ms", &self.lease_ms.to_string()])
             .env("NEATWALK_CLIENT_TOKEN", CLIENT_TOKEN)
             .env("NEATWALK_WORKER_TOKEN", WORKER_TOKEN)
-            .env("RUST_LOG", "warn")
+            // Workers log a lost stream at warn level, which the crash tests cause on purpose.
+            .env("RUST_LOG", "error")
             .stdout(Stdio::null())
             .spawn()?;
         self.coordinator = Some(Proc(child));
@@ -106,7 +107,8 @@ impl Cluster {
         let child = Command::new(bin("worker"))
             .args(["--connect", &self.addr(), "--threads", &threads.to_string()])
             .env("NEATWALK_WORKER_TOKEN", WORKER_TOKEN)
-            .env("RUST_LOG", "warn")
+            // Workers log a lost stream at warn level, which the crash tests cause on purpose.
+            .env("RUST_LOG", "error")
             .stdout(Stdio::null())
             .spawn()?;
         self.workers.push(Proc(child));
