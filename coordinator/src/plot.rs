@@ -127,6 +127,16 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_network_drawing_has_every_node_and_gene() {
+        let g = neatwalk_worker::bench::evolved_sized_genome(5, 1);
+        let names = neatwalk_shared::biped::input_names();
+        let svg = network(&g, &names, &neatwalk_shared::biped::output_names());
+        assert_eq!(svg.matches("class=\"node\"").count(), g.nodes.len());
+        assert_eq!(svg.matches("class=\"gene\"").count(), g.connections.len());
+        assert!(svg.contains(">hip_r angle</text>") && svg.contains(">ankle_l target</text>"));
+    }
+
+    #[test]
     fn the_chart_carries_its_data_and_legend() {
         let svg = line_chart(
             "t",
@@ -145,4 +155,97 @@ mod tests {
         // A NaN is left out of the drawn points, not drawn as garbage.
         assert!(!svg.contains("NaN,"));
     }
+}
+
+/// The genome drawn in layers (Figure 2.4b of the report): inputs on the left with their
+/// names, outputs on the right, hidden nodes in columns by depth; enabled genes solid,
+/// disabled dashed; red for positive weights, blue for negative, width by |weight|.
+pub fn network(genome: &neatwalk_shared::Genome, input_names: &[String], output_names: &[String]) -> String {
+    use neatwalk_shared::NodeKind;
+    let ids: Vec<u32> = genome.nodes.iter().map(|n| n.id.0).collect();
+    let index = |id: u32| ids.binary_search(&id).ok();
+    // Depth: longest path of genes from an input (the genome is acyclic).
+    let mut depth = vec![0usize; ids.len()];
+    for _ in 0..ids.len() {
+        let mut changed = false;
+        for c in genome.connections.iter().filter(|c| c.enabled) {
+            if let (Some(a), Some(b)) = (index(c.input.0), index(c.output.0))
+                && depth[b] < depth[a] + 1
+            {
+                depth[b] = depth[a] + 1;
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    let hidden_depth =
+        genome.nodes.iter().zip(&depth).filter(|(n, _)| n.kind == NodeKind::Hidden).map(|(_, d)| *d).max().unwrap_or(0);
+    let columns = hidden_depth + 1;
+    let column = |i: usize| match genome.nodes[i].kind {
+        NodeKind::Input => 0,
+        NodeKind::Output => columns,
+        NodeKind::Hidden => depth[i].clamp(1, columns - 1),
+    };
+    let mut per_column = vec![0usize; columns + 1];
+    let mut slot = vec![0usize; ids.len()];
+    for i in 0..ids.len() {
+        slot[i] = per_column[column(i)];
+        per_column[column(i)] += 1;
+    }
+    let rows = per_column.iter().copied().max().unwrap_or(1).max(1);
+    let (w, h) = (220.0 + 140.0 * columns as f64, 60.0 + 28.0 * rows as f64);
+    let pos = |i: usize| {
+        let c = column(i);
+        let n = per_column[c].max(1) as f64;
+        (150.0 + (w - 300.0) * c as f64 / columns as f64, 30.0 + (h - 60.0) * (slot[i] as f64 + 0.5) / n)
+    };
+    let max_w = genome.connections.iter().map(|c| c.weight.abs()).fold(1e-9, f64::max);
+    let mut svg = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"sans-serif\" font-size=\"11\">\n<rect width=\"{w}\" height=\"{h}\" fill=\"white\"/>\n"
+    );
+    for c in &genome.connections {
+        let (Some(a), Some(b)) = (index(c.input.0), index(c.output.0)) else { continue };
+        let ((x1, y1), (x2, y2)) = (pos(a), pos(b));
+        let colour = if c.weight >= 0.0 { "#c0392b" } else { "#2471a3" };
+        let dash = if c.enabled { "" } else { " stroke-dasharray=\"4 3\" opacity=\"0.5\"" };
+        let _ = writeln!(
+            svg,
+            "<line class=\"gene\" data-innovation=\"{}\" data-enabled=\"{}\" x1=\"{x1:.1}\" y1=\"{y1:.1}\" x2=\"{x2:.1}\" y2=\"{y2:.1}\" stroke=\"{colour}\" stroke-width=\"{:.2}\"{dash}/>",
+            c.innovation,
+            c.enabled,
+            0.5 + 3.0 * c.weight.abs() / max_w
+        );
+    }
+    for (i, n) in genome.nodes.iter().enumerate() {
+        let (x, y) = pos(i);
+        let fill = match n.kind {
+            NodeKind::Input => "#eeeeee",
+            NodeKind::Output => "#fdebd0",
+            NodeKind::Hidden => "#d5f5e3",
+        };
+        let _ = writeln!(
+            svg,
+            "<circle class=\"node\" data-id=\"{}\" cx=\"{x:.1}\" cy=\"{y:.1}\" r=\"7\" fill=\"{fill}\" stroke=\"#333\"/>",
+            n.id.0
+        );
+        let label = match n.kind {
+            NodeKind::Input => input_names.get(i).cloned(),
+            NodeKind::Output => output_names.get(n.id.0 as usize - genome.num_inputs as usize).cloned(),
+            NodeKind::Hidden => None,
+        };
+        if let Some(label) = label {
+            let (anchor, dx) = if n.kind == NodeKind::Input { ("end", -11.0) } else { ("start", 11.0) };
+            let _ = writeln!(
+                svg,
+                "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"{anchor}\">{}</text>",
+                x + dx,
+                y + 4.0,
+                escape(&label)
+            );
+        }
+    }
+    svg.push_str("</svg>\n");
+    svg
 }

@@ -4,7 +4,8 @@
 //! `best/gen-NNNN.json` (each generation's best genome, with fitness and metrics: the
 //! format `worker replay` and `coordinator export` read), `population-final.json` (the
 //! last finished generation's genomes, re-loadable as a seed population),
-//! `fitness.svg` (max / mean / min per generation) and `summary.json`.
+//! `fitness.svg` (max / mean / min per generation), `network.svg` (the best genome in
+//! layers) and `summary.json`.
 
 use crate::service::stats_from_json;
 use crate::store::Store;
@@ -95,6 +96,10 @@ pub fn write(data_dir: &Path, experiment_id: &str, out: &Path) -> anyhow::Result
     }
     if let Some(b) = &best_overall {
         std::fs::write(out.join("best.json"), serde_json::to_string_pretty(b)?)?;
+        if let Ok(genome) = serde_json::from_value::<neatwalk_shared::Genome>(b["genome"].clone()) {
+            let (inputs, outputs) = crate::export::io_names(b["task"].as_str(), &genome);
+            std::fs::write(out.join("network.svg"), crate::plot::network(&genome, &inputs, &outputs))?;
+        }
     }
     let summary = serde_json::json!({
         "experiment_id": experiment_id,
