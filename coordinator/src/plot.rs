@@ -122,41 +122,6 @@ fn format_tick(v: f64) -> String {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_network_drawing_has_every_node_and_gene() {
-        let g = neatwalk_worker::bench::evolved_sized_genome(5, 1);
-        let names = neatwalk_shared::biped::input_names();
-        let svg = network(&g, &names, &neatwalk_shared::biped::output_names());
-        assert_eq!(svg.matches("class=\"node\"").count(), g.nodes.len());
-        assert_eq!(svg.matches("class=\"gene\"").count(), g.connections.len());
-        assert!(svg.contains(">hip_r angle</text>") && svg.contains(">ankle_l target</text>"));
-    }
-
-    #[test]
-    fn the_chart_carries_its_data_and_legend() {
-        let svg = line_chart(
-            "t",
-            "fitness",
-            &[
-                Series { name: "max", colour: "#c00", values: vec![1.0, 2.5, 3.0] },
-                Series { name: "min", colour: "#00c", values: vec![0.0, 0.5, f64::NAN] },
-            ],
-        );
-        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
-        assert!(svg.contains("data-name=\"max\" data-values=\"1.0 2.5 3.0\""));
-        // The legend lists the curves in order, in their colours.
-        let max_legend = svg.find(">max</text>").unwrap();
-        let min_legend = svg.find(">min</text>").unwrap();
-        assert!(max_legend < min_legend);
-        // A NaN is left out of the drawn points, not drawn as garbage.
-        assert!(!svg.contains("NaN,"));
-    }
-}
-
 /// The genome drawn in layers (Figure 2.4b of the report): inputs on the left with their
 /// names, outputs on the right, hidden nodes in columns by depth; enabled genes solid,
 /// disabled dashed; red for positive weights, blue for negative, width by |weight|.
@@ -248,4 +213,39 @@ pub fn network(genome: &neatwalk_shared::Genome, input_names: &[String], output_
     }
     svg.push_str("</svg>\n");
     svg
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_network_drawing_has_every_node_and_gene() {
+        let g = neatwalk_worker::bench::evolved_sized_genome(5, 1);
+        let names = neatwalk_shared::biped::input_names();
+        let svg = network(&g, &names, &neatwalk_shared::biped::output_names());
+        assert_eq!(svg.matches("class=\"node\"").count(), g.nodes.len());
+        assert_eq!(svg.matches("class=\"gene\"").count(), g.connections.len());
+        assert!(svg.contains(">hip_r angle</text>") && svg.contains(">ankle_l target</text>"));
+    }
+
+    #[test]
+    fn the_chart_carries_its_data_and_legend() {
+        let svg = line_chart(
+            "t",
+            "fitness",
+            &[
+                Series { name: "max", colour: "#c00", values: vec![1.0, 2.5, 3.0] },
+                Series { name: "min", colour: "#00c", values: vec![0.0, 0.5, f64::NAN] },
+            ],
+        );
+        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+        assert!(svg.contains("data-name=\"max\" data-values=\"1.0 2.5 3.0\""));
+        // The legend lists the curves in order, in their colours.
+        let max_legend = svg.find(">max</text>").unwrap();
+        let min_legend = svg.find(">min</text>").unwrap();
+        assert!(max_legend < min_legend);
+        // A NaN is left out of the drawn points, not drawn as garbage.
+        assert!(!svg.contains("NaN,"));
+    }
 }
