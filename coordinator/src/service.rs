@@ -355,7 +355,7 @@ impl Inner {
             tracing::error!(%e, "could not store the generation; it will be retried");
             return;
         }
-        restore_generation_stats(run, proto_stats, best_fitness);
+        record_generation(run, proto_stats, best_fitness);
         if let Err(e) = run.population.advance() {
             run.state = RunState::Failed(e.to_string());
             let _ = self.store.set_state(run_id, "failed", &e.to_string());
@@ -625,7 +625,9 @@ pub fn stats_from_json(v: &serde_json::Value) -> v1::GenerationStats {
     }
 }
 
-fn restore_generation_stats(run: &mut Run, stats: v1::GenerationStats, best_fitness: f64) {
+/// Appends a finished generation to the run's history, updates the best fitness and
+/// tells the watchers (used live and when replaying the store at start-up).
+fn record_generation(run: &mut Run, stats: v1::GenerationStats, best_fitness: f64) {
     if run.best_fitness.is_none_or(|b| run.better(best_fitness, b)) {
         run.best_fitness = Some(best_fitness);
     }
@@ -664,7 +666,7 @@ impl Coordinator {
             for (_, stats_json, best_json) in inner.store.generations(&stored.id)? {
                 let stats = stats_from_json(&serde_json::from_str(&stats_json).unwrap_or_default());
                 let best: serde_json::Value = serde_json::from_str(&best_json).unwrap_or_default();
-                restore_generation_stats(&mut run, stats, best["fitness"].as_f64().unwrap_or(f64::NAN));
+                record_generation(&mut run, stats, best["fitness"].as_f64().unwrap_or(f64::NAN));
             }
             run.state = RunState::from_store(&stored.state, &stored.error);
             if let Some((generation, state)) = inner.store.last_state(&stored.id)? {
