@@ -5,7 +5,8 @@
 //! format `worker replay` and `coordinator export` read), `population-final.json` (the
 //! last finished generation's genomes, re-loadable as a seed population),
 //! `fitness.svg` (max / mean / min per generation), `network.svg` (the best genome in
-//! layers) and `summary.json`.
+//! layers), for biped tasks `gait-gen-NNNN.gif` (the best genome of four evenly spaced
+//! generations and the last, replayed with its evaluation seed) and `summary.json`.
 
 use crate::service::stats_from_json;
 use crate::store::Store;
@@ -101,6 +102,7 @@ pub fn write(data_dir: &Path, experiment_id: &str, out: &Path) -> anyhow::Result
             std::fs::write(out.join("network.svg"), crate::plot::network(&genome, &inputs, &outputs))?;
         }
     }
+    let gifs = write_gaits(&stored.source, &generations, out)?;
     let summary = serde_json::json!({
         "experiment_id": experiment_id,
         "state": stored.state,
@@ -109,7 +111,46 @@ pub fn write(data_dir: &Path, experiment_id: &str, out: &Path) -> anyhow::Result
         "best_fitness": best_overall.as_ref().map(|b| b["fitness"].clone()),
         "best_generation": best_overall.as_ref().map(|b| b["generation"].clone()),
         "best_metrics": best_overall.as_ref().map(|b| b["metrics"].clone()),
+        "gait_gifs": gifs,
     });
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
+}
+
+/// Generations whose best genome gets a gait GIF: four evenly spaced and the last.
+pub fn gait_generations(count: u64) -> Vec<u64> {
+    if count == 0 {
+        return Vec::new();
+    }
+    let mut g: Vec<u64> = (0..4).map(|k| k * count / 4).chain([count - 1]).collect();
+    g.dedup();
+    g
+}
+
+/// For biped tasks, `gait-gen-NNNN.gif` of the best genome of the chosen generations,
+/// replayed with the seed it was evaluated with. Returns the file names.
+fn write_gaits(source: &str, generations: &[(u64, String, String)], out: &Path) -> anyhow::Result<Vec<String>> {
+    let experiment = crate::experiment::Experiment::parse(source).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let Some(objective) = neatwalk_worker::task::Objective::from_task_name(&experiment.experiment.task) else {
+        return Ok(Vec::new());
+    };
+    let task = neatwalk_worker::task::BipedTask::new(objective, experiment.task.biped.clone().unwrap_or_default())?;
+    let every = (task.sim().config().physics_hz / 25.0).round().max(1.0) as u32;
+    let mut names = Vec::new();
+    for g in gait_generations(generations.len() as u64) {
+        let best: serde_json::Value = serde_json::from_str(&generations[g as usize].2)?;
+        let genome: neatwalk_shared::Genome = serde_json::from_value(best["genome"].clone())?;
+        let mut net = neatwalk_shared::Network::compile(&genome)?;
+        let seed = neatwalk_shared::seed::evaluation_seed(
+            experiment.experiment.seed,
+            g,
+            best["genome_id"].as_u64().unwrap_or(0),
+        );
+        let options = neatwalk_worker::episode::EpisodeOptions { frame_every: Some(every), ..Default::default() };
+        let trajectory = task.episode(&mut net, seed, options);
+        let name = format!("gait-gen-{g:04}.gif");
+        neatwalk_worker::replay::write_gif(&trajectory, task.sim().robot(), std::fs::File::create(out.join(&name))?)?;
+        names.push(name);
+    }
+    Ok(names)
 }

@@ -47,7 +47,13 @@ fn a_killed_worker_does_not_change_the_run() {
     // SIGKILL the first worker in the middle of the next generation.
     drop(c.workers.remove(0));
     c.wait_finished(&id, LONG).unwrap();
-    assert_eq!(outcome(&c.report(&id).unwrap()).unwrap(), reference);
+    let report = c.report(&id).unwrap();
+    assert_eq!(outcome(&report).unwrap(), reference);
+    // Biped results come with gait GIFs: generations 0, 1, 3, 4 and the last (5).
+    for g in [0, 1, 3, 4, 5] {
+        let gif = std::fs::read(report.join(format!("gait-gen-{g:04}.gif"))).unwrap();
+        assert_eq!(&gif[..6], b"GIF89a");
+    }
 }
 
 #[test]
