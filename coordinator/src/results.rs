@@ -6,7 +6,8 @@
 //! last finished generation's genomes, re-loadable as a seed population),
 //! `fitness.svg` (max / mean / min per generation), `network.svg` (the best genome in
 //! layers), for biped tasks `gait-gen-NNNN.gif` (the best genome of four evenly spaced
-//! generations and the last, replayed with its evaluation seed) and `summary.json`.
+//! generations and the last, replayed with its evaluation seed), `summary.json`, and
+//! `report.html` (all of the above on one self-contained page).
 
 use crate::service::stats_from_json;
 use crate::store::Store;
@@ -114,6 +115,7 @@ pub fn write(data_dir: &Path, experiment_id: &str, out: &Path) -> anyhow::Result
         "gait_gifs": gifs,
     });
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    write_report(out, &stored.source, &summary, &gifs)?;
     Ok(summary)
 }
 
@@ -153,4 +155,82 @@ fn write_gaits(source: &str, generations: &[(u64, String, String)], out: &Path) 
         names.push(name);
     }
     Ok(names)
+}
+
+/// Standard base64 (for embedding GIFs in the report).
+fn base64(bytes: &[u8]) -> String {
+    const A: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut s = String::with_capacity(bytes.len().div_ceil(3) * 4);
+    for chunk in bytes.chunks(3) {
+        let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
+        let n = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
+        for k in 0..4 {
+            if k <= chunk.len() {
+                s.push(A[(n >> (18 - 6 * k) & 63) as usize] as char);
+            } else {
+                s.push('=');
+            }
+        }
+    }
+    s
+}
+
+fn html_escape(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
+/// `report.html`: one self-contained page (SVGs inline, GIFs as data URLs) with the
+/// settings, the summary, the plots, the gaits and the per-generation table.
+fn write_report(out: &Path, source: &str, summary: &serde_json::Value, gifs: &[String]) -> anyhow::Result<()> {
+    let read = |name: &str| std::fs::read_to_string(out.join(name)).unwrap_or_default();
+    let mut html = String::from(
+        "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>neatwalk report</title>\n<style>body{font-family:sans-serif;max-width:1000px;margin:2em auto}table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}pre{background:#f6f6f6;padding:1em}</style></head><body>\n",
+    );
+    writeln!(html, "<h1>{}</h1>", html_escape(summary["experiment_id"].as_str().unwrap_or("experiment")))?;
+    writeln!(html, "<h2>Summary</h2><pre>{}</pre>", html_escape(&serde_json::to_string_pretty(summary)?))?;
+    writeln!(html, "<h2>Fitness</h2>\n{}\n<h2>Best network</h2>\n{}", read("fitness.svg"), read("network.svg"))?;
+    if !gifs.is_empty() {
+        html.push_str("<h2>Gaits</h2>\n");
+        for g in gifs {
+            let bytes = std::fs::read(out.join(g))?;
+            writeln!(
+                html,
+                "<figure style=\"display:inline-block\"><img alt=\"{g}\" src=\"data:image/gif;base64,{}\"><figcaption>{g}</figcaption></figure>",
+                base64(&bytes)
+            )?;
+        }
+    }
+    html.push_str("<h2>Generations</h2>\n<table>\n");
+    for (i, line) in read("stats.csv").lines().enumerate() {
+        let cell = if i == 0 { "th" } else { "td" };
+        html.push_str("<tr>");
+        for c in line.split(',') {
+            write!(html, "<{cell}>{}</{cell}>", html_escape(c))?;
+        }
+        html.push_str("</tr>\n");
+    }
+    writeln!(html, "</table>\n<h2>Experiment file</h2><pre>{}</pre>\n</body></html>", html_escape(source))?;
+    std::fs::write(out.join("report.html"), html)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn base64_reference_values() {
+        assert_eq!(base64(b""), "");
+        assert_eq!(base64(b"f"), "Zg==");
+        assert_eq!(base64(b"fo"), "Zm8=");
+        assert_eq!(base64(b"foo"), "Zm9v");
+        assert_eq!(base64(b"foobar"), "Zm9vYmFy");
+    }
+
+    #[test]
+    fn gait_generations_are_spread_and_end_with_the_last() {
+        assert_eq!(gait_generations(40), vec![0, 10, 20, 30, 39]);
+        assert_eq!(gait_generations(2), vec![0, 1]);
+        assert!(gait_generations(0).is_empty());
+    }
 }

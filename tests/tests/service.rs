@@ -234,17 +234,27 @@ fn the_results_folder_has_its_files_and_the_plot_matches_the_stats() {
     let id = c.submit(XOR).unwrap();
     c.wait_finished(&id, LONG).unwrap();
     let dir = c.report(&id).unwrap();
-    for f in [
+    let files = [
         "experiment.toml",
         "stats.csv",
         "best.json",
         "population-final.json",
         "summary.json",
         "fitness.svg",
+        "network.svg",
+        "report.html",
         "best/gen-0000.json",
-    ] {
+    ];
+    for f in files {
         assert!(dir.join(f).exists(), "{f}");
     }
+    let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    assert!(html.contains("<svg") && html.contains("max_fitness"));
+    // Self-contained: nothing is loaded from a file or the network.
+    assert!(
+        !html.contains("src=\"http") && !html.contains("href=") && !html.contains("src=\"gait"),
+        "external reference"
+    );
     let csv = std::fs::read_to_string(dir.join("stats.csv")).unwrap();
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let col = header.iter().position(|h| *h == "max_fitness").unwrap();
