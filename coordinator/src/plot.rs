@@ -215,6 +215,61 @@ pub fn network(genome: &neatwalk_shared::Genome, input_names: &[String], output_
     svg
 }
 
+/// Species sizes stacked over generations (one band per species id, in order of
+/// appearance); each band carries `data-species` and its per-generation `data-sizes`.
+pub fn species_stack(title: &str, generations: &[Vec<(u64, u32)>]) -> String {
+    let n = generations.len().max(1);
+    let mut ids: Vec<u64> = Vec::new();
+    for g in generations {
+        for (id, _) in g {
+            if !ids.contains(id) {
+                ids.push(*id);
+            }
+        }
+    }
+    let total = generations.iter().map(|g| g.iter().map(|(_, s)| *s as f64).sum::<f64>()).fold(1.0, f64::max);
+    let x = |i: usize| LEFT + (W - LEFT - RIGHT) * if n > 1 { i as f64 / (n - 1) as f64 } else { 0.5 };
+    let y = |v: f64| TOP + (H - TOP - BOTTOM) * (1.0 - v / total);
+    let mut svg = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{W}\" height=\"{H}\" viewBox=\"0 0 {W} {H}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"{W}\" height=\"{H}\" fill=\"white\"/>\n<text x=\"{}\" y=\"22\" font-size=\"15\" text-anchor=\"middle\">{}</text>\n",
+        (LEFT + W - RIGHT) / 2.0,
+        escape(title)
+    );
+    let palette =
+        ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
+    let mut below = vec![0.0f64; generations.len()];
+    for (k, id) in ids.iter().enumerate() {
+        let sizes: Vec<f64> =
+            generations.iter().map(|g| g.iter().find(|(i, _)| i == id).map_or(0.0, |(_, s)| *s as f64)).collect();
+        let above: Vec<f64> = below.iter().zip(&sizes).map(|(b, s)| b + s).collect();
+        let mut points: Vec<String> =
+            (0..generations.len()).map(|i| format!("{:.1},{:.1}", x(i), y(above[i]))).collect();
+        points.extend((0..generations.len()).rev().map(|i| format!("{:.1},{:.1}", x(i), y(below[i]))));
+        let data: Vec<String> = sizes.iter().map(|s| format!("{s}")).collect();
+        let _ = writeln!(
+            svg,
+            "<polygon class=\"species\" data-species=\"{id}\" data-sizes=\"{}\" points=\"{}\" fill=\"{}\" stroke=\"white\" stroke-width=\"0.5\"/>",
+            data.join(" "),
+            points.join(" "),
+            palette[k % palette.len()]
+        );
+        below = above;
+    }
+    let _ = writeln!(
+        svg,
+        "<rect x=\"{LEFT}\" y=\"{TOP}\" width=\"{}\" height=\"{}\" fill=\"none\" stroke=\"#444\"/>\n<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">generation (0 to {})</text>\n<text x=\"16\" y=\"{}\" transform=\"rotate(-90 16 {})\" text-anchor=\"middle\">genomes per species (total {total})</text>",
+        W - LEFT - RIGHT,
+        H - TOP - BOTTOM,
+        (LEFT + W - RIGHT) / 2.0,
+        H - 12.0,
+        n - 1,
+        H / 2.0,
+        H / 2.0
+    );
+    svg.push_str("</svg>\n");
+    svg
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -227,6 +282,14 @@ mod tests {
         assert_eq!(svg.matches("class=\"node\"").count(), g.nodes.len());
         assert_eq!(svg.matches("class=\"gene\"").count(), g.connections.len());
         assert!(svg.contains(">hip_r angle</text>") && svg.contains(">ankle_l target</text>"));
+    }
+
+    #[test]
+    fn species_bands_carry_their_sizes() {
+        let svg = species_stack("s", &[vec![(0, 10), (1, 5)], vec![(1, 12), (2, 3)]]);
+        assert!(svg.contains("data-species=\"0\" data-sizes=\"10 0\""));
+        assert!(svg.contains("data-species=\"1\" data-sizes=\"5 12\""));
+        assert!(svg.contains("data-species=\"2\" data-sizes=\"0 3\""));
     }
 
     #[test]

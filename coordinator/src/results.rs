@@ -4,7 +4,8 @@
 //! `best/gen-NNNN.json` (each generation's best genome, with fitness and metrics: the
 //! format `worker replay` and `coordinator export` read), `population-final.json` (the
 //! last finished generation's genomes, re-loadable as a seed population),
-//! `fitness.svg` (max / mean / min per generation), `network.svg` (the best genome in
+//! `fitness.svg` (max / mean / min per generation), `species.svg` (species sizes
+//! stacked), `network.svg` (the best genome in
 //! layers), for biped tasks `gait-gen-NNNN.gif` (the best genome of four evenly spaced
 //! generations and the last, replayed with its evaluation seed), `summary.json`, and
 //! `report.html` (all of the above on one self-contained page).
@@ -91,6 +92,12 @@ pub fn write(data_dir: &Path, experiment_id: &str, out: &Path) -> anyhow::Result
         ],
     );
     std::fs::write(out.join("fitness.svg"), chart)?;
+    let species: Vec<Vec<(u64, u32)>> =
+        stats.iter().map(|s| s.species_ids.iter().copied().zip(s.species_sizes.iter().copied()).collect()).collect();
+    std::fs::write(
+        out.join("species.svg"),
+        crate::plot::species_stack(&format!("{experiment_id}: species"), &species),
+    )?;
     if let Some((_, state)) = store.last_state(experiment_id)? {
         let p = crate::neat::Population::from_json(&state).context("the stored engine state is corrupt")?;
         let genomes: Vec<_> = p.members().iter().map(|m| &m.genome).collect();
@@ -188,7 +195,13 @@ fn write_report(out: &Path, source: &str, summary: &serde_json::Value, gifs: &[S
     );
     writeln!(html, "<h1>{}</h1>", html_escape(summary["experiment_id"].as_str().unwrap_or("experiment")))?;
     writeln!(html, "<h2>Summary</h2><pre>{}</pre>", html_escape(&serde_json::to_string_pretty(summary)?))?;
-    writeln!(html, "<h2>Fitness</h2>\n{}\n<h2>Best network</h2>\n{}", read("fitness.svg"), read("network.svg"))?;
+    writeln!(
+        html,
+        "<h2>Fitness</h2>\n{}\n<h2>Species</h2>\n{}\n<h2>Best network</h2>\n{}",
+        read("fitness.svg"),
+        read("species.svg"),
+        read("network.svg")
+    )?;
     if !gifs.is_empty() {
         html.push_str("<h2>Gaits</h2>\n");
         for g in gifs {

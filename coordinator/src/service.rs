@@ -325,6 +325,7 @@ impl Inner {
             max_fitness: stats.max_fitness,
             species: stats.species.len() as u32,
             species_sizes: stats.species.iter().map(|s| s.1 as u32).collect(),
+            species_ids: stats.species.iter().map(|s| s.0).collect(),
             best_hidden_nodes: stats.best_hidden_nodes as u32,
             best_enabled_connections: stats.best_enabled_connections as u32,
             mean_hidden_nodes: stats.mean_hidden_nodes,
@@ -590,7 +591,7 @@ fn proto_stats_json(s: &v1::GenerationStats) -> serde_json::Value {
     serde_json::json!({
         "generation": s.generation, "evaluations": s.evaluations, "min_fitness": s.min_fitness,
         "mean_fitness": s.mean_fitness, "median_fitness": s.median_fitness, "max_fitness": s.max_fitness,
-        "species": s.species, "species_sizes": s.species_sizes, "best_hidden_nodes": s.best_hidden_nodes,
+        "species": s.species, "species_sizes": s.species_sizes, "species_ids": s.species_ids, "best_hidden_nodes": s.best_hidden_nodes,
         "best_enabled_connections": s.best_enabled_connections, "mean_hidden_nodes": s.mean_hidden_nodes,
         "mean_enabled_connections": s.mean_enabled_connections, "evaluations_per_second": s.evaluations_per_second,
         "wall_ms": s.wall_ms, "best_metrics": s.best_metrics, "best_genome_id": s.best_genome_id,
@@ -622,6 +623,7 @@ pub fn stats_from_json(v: &serde_json::Value) -> v1::GenerationStats {
             .as_object()
             .map_or(Default::default(), |o| o.iter().filter_map(|(k, x)| Some((k.clone(), x.as_f64()?))).collect()),
         best_genome_id: u("best_genome_id"),
+        species_ids: v["species_ids"].as_array().map_or(Vec::new(), |a| a.iter().filter_map(|x| x.as_u64()).collect()),
     }
 }
 

@@ -241,6 +241,7 @@ fn the_results_folder_has_its_files_and_the_plot_matches_the_stats() {
         "population-final.json",
         "summary.json",
         "fitness.svg",
+        "species.svg",
         "network.svg",
         "report.html",
         "best/gen-0000.json",
