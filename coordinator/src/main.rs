@@ -88,6 +88,15 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Overlay the best-fitness curves of several results folders and print a table.
+    Compare {
+        dirs: Vec<PathBuf>,
+        #[arg(long, default_value = "compare.svg")]
+        out: PathBuf,
+        /// Report the first generation whose best fitness reaches this.
+        #[arg(long)]
+        threshold: Option<f64>,
+    },
     /// Write the results folder of an experiment from a store (`--data` of `serve`).
     Report {
         id: String,
@@ -204,6 +213,13 @@ async fn main() -> anyhow::Result<()> {
                 Some(path) => std::fs::write(path, text)?,
                 None => print!("{text}"),
             }
+        }
+        Command::Compare { ref dirs, ref out, threshold } => {
+            if dirs.is_empty() {
+                bail!("give at least one results folder");
+            }
+            print!("{}", neatwalk_coordinator::results::compare(dirs, threshold, out)?);
+            eprintln!("chart written to {}", out.display());
         }
         Command::Report { ref id, ref data, ref out } => {
             let summary = neatwalk_coordinator::results::write(data, id, out)?;

@@ -227,6 +227,109 @@ fn write_report(out: &Path, source: &str, summary: &serde_json::Value, gifs: &[S
     Ok(())
 }
 
+/// One run of a comparison: its folder's name and per-generation columns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunCurve {
+    pub name: String,
+    pub max_fitness: Vec<f64>,
+    pub best_hidden: Vec<f64>,
+    pub best_connections: Vec<f64>,
+}
+
+/// Reads `stats.csv` of a results folder.
+pub fn read_curve(dir: &Path) -> anyhow::Result<RunCurve> {
+    let csv =
+        std::fs::read_to_string(dir.join("stats.csv")).with_context(|| format!("{}: no stats.csv", dir.display()))?;
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().context("empty stats.csv")?.split(',').collect();
+    let col =
+        |name: &str| header.iter().position(|h| *h == name).with_context(|| format!("stats.csv has no {name} column"));
+    let (m, h, c) = (col("max_fitness")?, col("best_hidden_nodes")?, col("best_enabled_connections")?);
+    let mut curve = RunCurve {
+        name: dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned()),
+        max_fitness: Vec::new(),
+        best_hidden: Vec::new(),
+        best_connections: Vec::new(),
+    };
+    for line in lines {
+        let cells: Vec<&str> = line.split(',').collect();
+        let get = |i: usize| cells.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+        curve.max_fitness.push(get(m));
+        curve.best_hidden.push(get(h));
+        curve.best_connections.push(get(c));
+    }
+    Ok(curve)
+}
+
+/// `coordinator compare`: the best-fitness curves of several runs on one chart (runs of
+/// different lengths are fine) and a table of final fitness, first generation at or
+/// above `threshold`, and the final best network's size.
+pub fn compare(dirs: &[std::path::PathBuf], threshold: Option<f64>, out: &Path) -> anyhow::Result<String> {
+    let curves: Vec<RunCurve> = dirs.iter().map(|d| read_curve(d)).collect::<anyhow::Result<_>>()?;
+    let palette = ["#c0392b", "#2471a3", "#27ae60", "#8e44ad", "#d35400", "#16a085", "#7f8c8d", "#f1c40f"];
+    let series: Vec<crate::plot::Series> = curves
+        .iter()
+        .enumerate()
+        .map(|(i, c)| crate::plot::Series {
+            name: &c.name,
+            colour: palette[i % palette.len()],
+            values: c.max_fitness.clone(),
+        })
+        .collect();
+    std::fs::write(out, crate::plot::line_chart("best fitness per generation", "best fitness", &series))?;
+    let mut table = format!(
+        "{:<24} {:>6} {:>12} {:>12} {:>8} {:>8}\n",
+        "run", "gens", "final best", "reached at", "hidden", "conns"
+    );
+    for c in &curves {
+        let reached = threshold
+            .and_then(|t| c.max_fitness.iter().position(|f| *f >= t))
+            .map_or_else(|| "-".to_string(), |g| g.to_string());
+        let last = |v: &[f64]| v.last().copied().unwrap_or(f64::NAN);
+        writeln!(
+            table,
+            "{:<24} {:>6} {:>12.4} {:>12} {:>8} {:>8}",
+            c.name,
+            c.max_fitness.len(),
+            last(&c.max_fitness),
+            reached,
+            last(&c.best_hidden),
+            last(&c.best_connections)
+        )?;
+    }
+    Ok(table)
+}
+
+#[cfg(test)]
+mod compare_tests {
+    use super::*;
+
+    #[test]
+    fn runs_of_different_lengths_are_compared() {
+        let root = std::env::temp_dir().join(format!("neatwalk-compare-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let header = "generation,evaluations,min_fitness,mean_fitness,median_fitness,max_fitness,species,best_hidden_nodes,best_enabled_connections\n";
+        for (name, rows) in [("a", 3), ("b", 5)] {
+            std::fs::create_dir_all(root.join(name)).unwrap();
+            let mut csv = header.to_string();
+            for g in 0..rows {
+                csv.push_str(&format!("{g},10,0,1,1,{},1,{g},7\n", g as f64 * 2.0));
+            }
+            std::fs::write(root.join(name).join("stats.csv"), csv).unwrap();
+        }
+        let out = root.join("compare.svg");
+        let table = compare(&[root.join("a"), root.join("b")], Some(5.0), &out).unwrap();
+        let svg = std::fs::read_to_string(&out).unwrap();
+        assert!(svg.contains("data-name=\"a\" data-values=\"0.0 2.0 4.0\""));
+        assert!(svg.contains("data-name=\"b\" data-values=\"0.0 2.0 4.0 6.0 8.0\""));
+        let rows: Vec<&str> = table.lines().collect();
+        assert_eq!(rows.len(), 3);
+        assert!(rows[1].starts_with('a') && rows[1].contains(" - "), "a never reaches 5: {}", rows[1]);
+        assert!(rows[2].split_whitespace().nth(3) == Some("3"), "b reaches 5 at generation 3: {}", rows[2]);
+        let _ = std::fs::remove_dir_all(&root);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
