@@ -6,6 +6,7 @@ use crate::neat::{NeatConfig, Population, Preset};
 use neatwalk_shared::double_pole::DoublePole;
 use neatwalk_shared::xor::Xor;
 use neatwalk_shared::{Activation, Network, Task};
+pub use neatwalk_worker::bench::median;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
@@ -134,17 +135,6 @@ pub fn run_many(
     });
     all.sort_by_key(|o| o.seed);
     all
-}
-
-/// Median of a non-empty list (mean of the middle two for an even count).
-pub fn median(values: &[f64]) -> f64 {
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        return f64::NAN;
-    }
-    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
 }
 
 /// The summary line `neat-bench` prints last.

@@ -114,7 +114,7 @@ struct WorkerConn {
 }
 
 /// The state behind the lock.
-pub struct Inner {
+struct Inner {
     store: Store,
     runs: BTreeMap<String, Run>,
     workers: BTreeMap<u64, WorkerConn>,
@@ -153,9 +153,13 @@ fn same_bits(a: &v1::Evaluation, b: &v1::Evaluation) -> bool {
 }
 
 impl Run {
-    fn new(id: String, experiment: Experiment, submitted_unix_ms: i64) -> Run {
+    /// Generation 0 of an experiment.
+    fn first_population(experiment: &Experiment) -> Population {
         let (inputs, outputs) = experiment.shape();
-        let population = Population::new(experiment.neat.clone(), inputs, outputs, experiment.experiment.seed);
+        Population::new(experiment.neat.clone(), inputs, outputs, experiment.experiment.seed)
+    }
+
+    fn new(id: String, experiment: Experiment, population: Population, submitted_unix_ms: i64) -> Run {
         let task_toml = experiment.task_toml();
         let task_hash = task_hash(&experiment.experiment.task, &task_toml);
         let mut run = Run {
@@ -259,12 +263,9 @@ impl Inner {
                     Ok(()) | Err(TellError::AlreadyTold(_)) => {}
                     Err(err) => tracing::error!(%err, "engine refused a result"),
                 }
+                // A queue entry for this genome (a re-queue, a resume) is skipped when
+                // popped: nothing scans the queue here.
                 run.accepted.insert(genome_id, e);
-                // Only a re-queued genome can still be in the queue (rare): skip the scan
-                // when its attempts are zero.
-                if run.attempts.get(&genome_id).is_some_and(|&a| a > 0) {
-                    run.queue.retain(|&g| g != genome_id);
-                }
             }
             Err(reason) => {
                 let attempts = run.attempts.entry(genome_id).or_insert(0);
@@ -424,8 +425,17 @@ impl Inner {
             let fair = (run.population.members().len() as f64 / (2 * active) as f64).ceil().max(1.0);
             let size = by_time.min(fair).min(4096.0) as usize;
             let run = self.runs.get_mut(&run_id).expect("run");
-            let genomes: Vec<u64> = (0..size.max(1)).filter_map(|_| run.queue.pop_front()).collect();
-            self.send_lease(wid, &run_id, genomes, false);
+            let mut genomes = Vec::with_capacity(size.max(1));
+            while genomes.len() < size.max(1)
+                && let Some(g) = run.queue.pop_front()
+            {
+                if !run.accepted.contains_key(&g) {
+                    genomes.push(g);
+                }
+            }
+            if !genomes.is_empty() {
+                self.send_lease(wid, &run_id, genomes, false);
+            }
         }
     }
 
@@ -664,29 +674,36 @@ impl Coordinator {
                     continue;
                 }
             };
-            let mut run = Run::new(stored.id.clone(), experiment, stored.submitted_unix_ms);
+            let mut state = RunState::from_store(&stored.state, &stored.error);
+            // Resume point: the last finished generation's state, advanced once (the
+            // engine is deterministic, so this is the generation that was running).
+            let population = match inner.store.last_state(&stored.id)? {
+                None => Run::first_population(&experiment),
+                Some((generation, json)) => match Population::from_json(&json) {
+                    Ok(mut p) if p.generation() == generation => match p.advance() {
+                        Ok(_) => p,
+                        Err(e) => {
+                            inner.store.set_state(&stored.id, "failed", &e.to_string())?;
+                            state = RunState::Failed(e.to_string());
+                            p
+                        }
+                    },
+                    _ => {
+                        let msg = format!("store: the engine state of generation {generation} is corrupt");
+                        tracing::error!(experiment = %stored.id, "{msg}");
+                        inner.store.set_state(&stored.id, "failed", &msg)?;
+                        state = RunState::Failed(msg);
+                        Run::first_population(&experiment)
+                    }
+                },
+            };
+            let mut run = Run::new(stored.id.clone(), experiment, population, stored.submitted_unix_ms);
+            run.state = state;
             for (_, stats_json, best_json) in inner.store.generations(&stored.id)? {
                 let stats = stats_from_json(&serde_json::from_str(&stats_json).unwrap_or_default());
                 let best: serde_json::Value = serde_json::from_str(&best_json).unwrap_or_default();
                 record_generation(&mut run, stats, best["fitness"].as_f64().unwrap_or(f64::NAN));
             }
-            run.state = RunState::from_store(&stored.state, &stored.error);
-            if let Some((generation, state)) = inner.store.last_state(&stored.id)? {
-                match Population::from_json(&state) {
-                    Ok(mut p) if p.generation() == generation => {
-                        if p.advance().is_ok() {
-                            run.population = p;
-                        }
-                    }
-                    _ => {
-                        let msg = format!("store: the engine state of generation {generation} is corrupt");
-                        tracing::error!(experiment = %stored.id, "{msg}");
-                        run.state = RunState::Failed(msg.clone());
-                        inner.store.set_state(&stored.id, "failed", &msg)?;
-                    }
-                }
-            }
-            run.open_generation();
             if run.state == RunState::Running {
                 let generation = run.population.generation();
                 let results = inner.store.results(&stored.id, generation)?;
@@ -698,10 +715,6 @@ impl Coordinator {
                         v1::Evaluation { fitness: r.fitness, solved: false, metrics: metrics.into_iter().collect() };
                     // Re-accepting writes the same row again (INSERT OR IGNORE).
                     inner.accept(&stored.id, generation, r.genome_id, Ok(e));
-                }
-                if let Some(run) = inner.runs.get_mut(&stored.id) {
-                    let accepted = &run.accepted;
-                    run.queue.retain(|g| !accepted.contains_key(g));
                 }
                 inner.maybe_finish_generation(&stored.id);
             } else {
@@ -723,7 +736,8 @@ impl Coordinator {
         let submitted = now_unix_ms();
         inner.store.insert_experiment(&id, source, submitted).map_err(|e| Status::internal(e.to_string()))?;
         tracing::info!(experiment = %id, task = %experiment.experiment.task, "experiment submitted");
-        let run = Run::new(id.clone(), experiment, submitted);
+        let population = Run::first_population(&experiment);
+        let run = Run::new(id.clone(), experiment, population, submitted);
         inner.runs.insert(id.clone(), run);
         inner.dispatch();
         Ok(id)
@@ -744,29 +758,6 @@ impl Coordinator {
                 me.lock().expire_leases();
             }
         });
-    }
-
-    /// The statistics of every finished generation of an experiment.
-    pub fn history(&self, id: &str) -> Result<Vec<v1::GenerationStats>, Status> {
-        self.lock()
-            .runs
-            .get(id)
-            .map(|r| r.history.clone())
-            .ok_or_else(|| Status::not_found(format!("no experiment {id:?}")))
-    }
-
-    /// The final (current) population's genomes and the best genome record.
-    pub fn final_population(&self, id: &str) -> Result<Vec<neatwalk_shared::Genome>, Status> {
-        let inner = self.lock();
-        let run = inner.runs.get(id).ok_or_else(|| Status::not_found(format!("no experiment {id:?}")))?;
-        Ok(run.population.members().iter().map(|m| m.genome.clone()).collect())
-    }
-
-    /// Every finished generation's best genome record (JSON), in order.
-    pub fn best_records(&self, id: &str) -> Result<Vec<serde_json::Value>, Status> {
-        let inner = self.lock();
-        let rows = inner.store.generations(id).map_err(|e| Status::internal(e.to_string()))?;
-        Ok(rows.into_iter().filter_map(|(_, _, b)| serde_json::from_str(&b).ok()).collect())
     }
 }
 

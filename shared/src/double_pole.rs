@@ -226,9 +226,9 @@ mod tests {
     }
 
     #[test]
-    fn energy_is_roughly_conserved_without_force() {
-        // Free fall of the poles from a small angle is symmetric: mirroring the start
-        // mirrors the trajectory (a check on the signs of the equations).
+    fn mirrored_starts_give_mirrored_falls() {
+        // Without force, mirroring the start mirrors the trajectory (a check on the signs
+        // of the equations), and gravity makes the pole fall further.
         let mut a = CartPoles { state: [0.0, 0.0, 0.05, 0.0, 0.0, 0.0] };
         let mut b = CartPoles { state: [0.0, 0.0, -0.05, 0.0, 0.0, 0.0] };
         for _ in 0..20 {

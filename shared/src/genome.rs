@@ -96,11 +96,6 @@ impl Genome {
         Genome { num_inputs, num_outputs, nodes, connections: Vec::new() }
     }
 
-    /// Ids of the input nodes.
-    pub fn input_ids(&self) -> impl Iterator<Item = NodeId> {
-        (0..self.num_inputs).map(NodeId)
-    }
-
     /// Ids of the output nodes.
     pub fn output_ids(&self) -> impl Iterator<Item = NodeId> + use<> {
         let start = self.num_inputs;

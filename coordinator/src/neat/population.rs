@@ -299,11 +299,6 @@ impl Population {
         best
     }
 
-    /// The best member of the current (complete) generation.
-    pub fn generation_best(&self) -> Option<&Member> {
-        self.is_complete().then(|| &self.members[self.best_index()])
-    }
-
     /// Closes the current generation: speciation-aware reproduction, then the next
     /// generation is opened. Returns the closed generation's statistics.
     pub fn advance(&mut self) -> Result<GenerationStats, EngineError> {
