@@ -14,8 +14,8 @@ struct Cli {
     /// Coordinator URL, e.g. http://coordinator:50051.
     #[arg(long, env = "NEATWALK_COORDINATOR")]
     connect: Option<String>,
-    /// Evaluation threads (default: all cores).
-    #[arg(long)]
+    /// Evaluation threads (default, or 0: all cores).
+    #[arg(long, env = "NEATWALK_WORKER_THREADS")]
     threads: Option<usize>,
     /// File holding the worker token (else NEATWALK_WORKER_TOKEN).
     #[arg(long)]
@@ -83,7 +83,8 @@ async fn main() -> anyhow::Result<()> {
             std::env::var("NEATWALK_WORKER_TOKEN").context("no worker token: --token-file or NEATWALK_WORKER_TOKEN")?
         }
     };
-    let threads = cli.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let threads =
+        cli.threads.filter(|&n| n > 0).unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let name = format!("{}-{}", std::env::var("HOSTNAME").unwrap_or_else(|_| "worker".into()), std::process::id());
     let (tx, rx) = tokio::sync::watch::channel(false);
     tokio::spawn(async move {
