@@ -202,3 +202,66 @@ pub fn engine_overhead(config: &NeatConfig, seed: u64) -> serde_json::Value {
     );
     json
 }
+
+/// ns per activation of an exported C controller (gcc -O2) beside the Rust phenotype, on
+/// the same walker-sized genome (`hidden` hidden nodes, 15 inputs, 6 outputs) and the same
+/// input sequence; medians of `repeats` timings of `activations` calls each.
+pub fn export_speed(hidden: u32, activations: u64, repeats: usize) -> anyhow::Result<serde_json::Value> {
+    use anyhow::Context;
+    let genome = neatwalk_worker::bench::evolved_sized_genome(hidden, 1);
+    let names: Vec<String> = (0..15).map(|i| format!("input {i}")).collect();
+    let outs: Vec<String> = (0..6).map(|i| format!("output {i}")).collect();
+    let code =
+        crate::export::to_c(&genome, "walker", "neat-bench export", &names, &outs).map_err(anyhow::Error::msg)?;
+    let dir = std::env::temp_dir().join(format!("neatwalk-export-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    // The inputs change every call and the outputs are summed, so gcc cannot hoist or
+    // drop the calls; the harness prints ns per call.
+    let harness = format!(
+        "#define _POSIX_C_SOURCE 199309L\n{code}\n#include <stdio.h>\n#include <stdlib.h>\n#include <time.h>\n\
+         int main(int argc, char **argv) {{\n  long n = atol(argv[1]); double in[15] = {{0}}, out[6], sum = 0;\n  \
+         struct timespec a, b; clock_gettime(CLOCK_MONOTONIC, &a);\n  \
+         for (long k = 0; k < n; k++) {{ in[k % 15] = (double)(k % 7) * 0.1 - 0.3; walker(in, out); sum += out[k % 6]; }}\n  \
+         clock_gettime(CLOCK_MONOTONIC, &b);\n  \
+         printf(\"%.3f %g\\n\", ((b.tv_sec - a.tv_sec) * 1e9 + (b.tv_nsec - a.tv_nsec)) / n, sum);\n  return 0;\n}}\n"
+    );
+    std::fs::write(dir.join("walker.c"), harness)?;
+    let exe = dir.join("walker");
+    let status = std::process::Command::new("gcc")
+        .args(["-std=c99", "-O2", "-o"])
+        .arg(&exe)
+        .arg(dir.join("walker.c"))
+        .arg("-lm")
+        .status()
+        .context("running gcc")?;
+    anyhow::ensure!(status.success(), "gcc failed on the exported controller");
+    let mut net = Network::compile(&genome)?;
+    let (mut c_ns, mut rust_ns) = (Vec::new(), Vec::new());
+    for _ in 0..repeats {
+        let out = std::process::Command::new(&exe).arg(activations.to_string()).output()?;
+        let text = String::from_utf8_lossy(&out.stdout);
+        c_ns.push(text.split_whitespace().next().context("harness output")?.parse::<f64>()?);
+        let (mut inputs, mut outputs, mut sum) = ([0.0f64; 15], [0.0f64; 6], 0.0);
+        let start = Instant::now();
+        for k in 0..activations as usize {
+            inputs[k % 15] = (k % 7) as f64 * 0.1 - 0.3;
+            net.activate(std::hint::black_box(&inputs), &mut outputs);
+            sum += outputs[k % 6];
+        }
+        std::hint::black_box(sum);
+        rust_ns.push(start.elapsed().as_secs_f64() * 1e9 / activations as f64);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let enabled = genome.connections.iter().filter(|c| c.enabled).count();
+    let (c, rust) = (median(&c_ns), median(&rust_ns));
+    println!(
+        "walker genome: {hidden} hidden nodes, {enabled} enabled connections; {repeats} x {activations} activations"
+    );
+    println!("{:>24} {:>10}", "", "ns/call");
+    println!("{:>24} {c:>10.1}", "exported C (gcc -O2)");
+    println!("{:>24} {rust:>10.1}", "Rust phenotype");
+    Ok(serde_json::json!({
+        "bench": "export", "hidden": hidden, "enabled_connections": enabled,
+        "c_ns_per_activation": c, "rust_ns_per_activation": rust, "rust_over_c": rust / c,
+    }))
+}

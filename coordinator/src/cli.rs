@@ -81,33 +81,12 @@ impl Client {
             .await?
             .into_inner();
         let mut last = None;
-        let mut budget = 0;
-        let started = std::time::Instant::now();
-        let mut seen = 0u64;
+        let mut progress = Progress::new(quiet);
         while let Some(event) = stream.message().await? {
             match event.event {
-                Some(experiment_event::Event::Generation(s)) if !quiet => {
-                    seen += 1;
-                    let of = if budget > 0 { format!("/{budget}") } else { String::new() };
-                    // The ETA counts only generations seen live (replayed ones cost nothing).
-                    let eta = if budget > s.generation + 1 && seen > 1 {
-                        let per = started.elapsed().as_secs_f64() / seen as f64;
-                        format!("  eta {:.0} s", per * (budget - s.generation - 1) as f64)
-                    } else {
-                        String::new()
-                    };
-                    eprintln!(
-                        "gen {:>4}{of}  best {:>10.4}  mean {:>10.4}  species {:>3}  hidden {:>2}  {:>9.0} evals/s{eta}",
-                        s.generation,
-                        s.max_fitness,
-                        s.mean_fitness,
-                        s.species,
-                        s.best_hidden_nodes,
-                        s.evaluations_per_second
-                    );
-                }
+                Some(experiment_event::Event::Generation(s)) => progress.generation(&s),
                 Some(experiment_event::Event::StateChange(e)) => {
-                    budget = e.generations_budget;
+                    progress.budget(e.generations_budget);
                     let done = e.state != v1::ExperimentState::Running as i32;
                     last = Some(e);
                     if done {
@@ -117,7 +96,80 @@ impl Client {
                 _ => {}
             }
         }
+        progress.finish();
         last.context("the stream ended without a final state")
+    }
+}
+
+/// A run's progress on stderr: a generation bar with the best fitness, evals/s and an ETA
+/// on a terminal; one line per generation otherwise (logs, CI), or nothing when quiet.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    quiet: bool,
+    budget: u64,
+    started: std::time::Instant,
+    seen: u64,
+}
+
+impl Progress {
+    fn new(quiet: bool) -> Progress {
+        use std::io::IsTerminal;
+        let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
+            let bar = indicatif::ProgressBar::new(0);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template("gen {pos}/{len} [{bar:30}] eta {eta}  {msg}")
+                    .expect("valid template")
+                    .progress_chars("=> "),
+            );
+            bar
+        });
+        Progress { bar, quiet, budget: 0, started: std::time::Instant::now(), seen: 0 }
+    }
+
+    fn budget(&mut self, generations: u64) {
+        self.budget = generations;
+        if let Some(bar) = &self.bar {
+            if generations > 0 {
+                bar.set_length(generations);
+            } else {
+                // No generation budget (a fitness target only): no bar, no ETA.
+                bar.set_style(indicatif::ProgressStyle::with_template("gen {pos}  {msg}").expect("valid template"));
+            }
+        }
+    }
+
+    fn generation(&mut self, s: &v1::GenerationStats) {
+        if self.quiet {
+            return;
+        }
+        self.seen += 1;
+        let line = format!(
+            "best {:>10.4}  mean {:>10.4}  species {:>3}  hidden {:>2}  {:>9.0} evals/s",
+            s.max_fitness, s.mean_fitness, s.species, s.best_hidden_nodes, s.evaluations_per_second
+        );
+        match &self.bar {
+            Some(bar) => {
+                bar.set_position(s.generation + 1);
+                bar.set_message(line);
+            }
+            None => {
+                let of = if self.budget > 0 { format!("/{}", self.budget) } else { String::new() };
+                // The ETA counts only generations seen live (replayed ones cost nothing).
+                let eta = if self.budget > s.generation + 1 && self.seen > 1 {
+                    let per = self.started.elapsed().as_secs_f64() / self.seen as f64;
+                    format!("  eta {:.0} s", per * (self.budget - s.generation - 1) as f64)
+                } else {
+                    String::new()
+                };
+                eprintln!("gen {:>4}{of}  {line}{eta}", s.generation);
+            }
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish();
+        }
     }
 }
 
@@ -217,35 +269,74 @@ impl Embedded {
     }
 }
 
-/// The embedded default: a coordinator on a loopback port, `workers` in-process workers
-/// connected to it over gRPC, the experiment run to its budget, results written to `out`.
+/// Reads an experiment file and, with `population`, inlines a `population-final.json` as
+/// its seed population (`[initial_population]`).
+pub fn read_experiment(experiment: &Path, population: Option<&Path>) -> anyhow::Result<String> {
+    let source =
+        std::fs::read_to_string(experiment).with_context(|| format!("cannot read {}", experiment.display()))?;
+    let Some(p) = population else { return Ok(source) };
+    let json = std::fs::read_to_string(p).with_context(|| format!("--population: cannot read {}", p.display()))?;
+    crate::experiment::with_initial_population(&source, &json).map_err(|e| anyhow::anyhow!("--population: {e}"))
+}
+
+/// `coordinator run`: an experiment file on an embedded cluster of `workers` in-process
+/// workers; the results folder goes to `out` (its store in `out/store`).
 pub async fn run_embedded(
-    experiment: &Path,
+    source: &str,
     workers: usize,
     threads: Option<usize>,
     out: &Path,
+    gif_generations: Option<&[u64]>,
 ) -> anyhow::Result<serde_json::Value> {
-    let source =
-        std::fs::read_to_string(experiment).with_context(|| format!("cannot read {}", experiment.display()))?;
-    crate::experiment::Experiment::parse(&source).map_err(|e| anyhow::anyhow!("{}: {e}", experiment.display()))?;
-    let data: PathBuf = out.join("store");
-    if data.exists() {
-        std::fs::remove_dir_all(&data)?;
+    let runs = [(source.to_string(), out.to_path_buf())];
+    let mut summaries = run_embedded_many(&runs, &out.join("store"), workers, threads, gif_generations).await?;
+    Ok(summaries.remove(0))
+}
+
+/// Several experiments on one embedded cluster, all submitted at once so the workers
+/// never wait between them; each `(source, out)` gets its results folder. The store is
+/// `data` (emptied first). Fails if any experiment does not finish.
+pub async fn run_embedded_many(
+    runs: &[(String, PathBuf)],
+    data: &Path,
+    workers: usize,
+    threads: Option<usize>,
+    gif_generations: Option<&[u64]>,
+) -> anyhow::Result<Vec<serde_json::Value>> {
+    for (source, out) in runs {
+        crate::experiment::Experiment::parse(source).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
     }
-    let mut cluster = Embedded::start(&data).await?;
+    if data.exists() {
+        std::fs::remove_dir_all(data)?;
+    }
+    let mut cluster = Embedded::start(data).await?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let threads = threads.unwrap_or((cores / workers.max(1)).max(1));
     for i in 0..workers {
         cluster.spawn_worker(threads, &format!("embedded-{i}"));
     }
     let mut client = cluster.client().await?;
-    let id = client.submit(&source).await?;
-    tracing::info!(experiment = %id, workers, threads, "running");
-    let final_state = client.watch(&id, false).await?;
-    cluster.shutdown().await;
-    let summary = crate::results::write(&data, &id, out)?;
-    if final_state.state != v1::ExperimentState::Finished as i32 {
-        bail!("experiment ended as {:?}: {}", v1::ExperimentState::try_from(final_state.state), final_state.error);
+    let mut ids = Vec::new();
+    for (source, _) in runs {
+        ids.push(client.submit(source).await?);
     }
-    Ok(summary)
+    tracing::info!(experiments = ids.len(), workers, threads, "running");
+    let mut finals = Vec::new();
+    for id in &ids {
+        // One progress display at a time: the others finish while we watch this one.
+        finals.push(client.watch(id, false).await?);
+    }
+    cluster.shutdown().await;
+    let mut summaries = Vec::new();
+    for ((id, (_, out)), final_state) in ids.iter().zip(runs).zip(&finals) {
+        summaries.push(crate::results::write(data, id, out, gif_generations)?);
+        if final_state.state != v1::ExperimentState::Finished as i32 {
+            bail!(
+                "experiment {id} ended as {:?}: {}",
+                v1::ExperimentState::try_from(final_state.state),
+                final_state.error
+            );
+        }
+    }
+    Ok(summaries)
 }

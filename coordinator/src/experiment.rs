@@ -18,6 +18,10 @@
 //!
 //! [evaluation]        # optional
 //! penalty_fitness = 0.0   # given to a genome that failed on 3 workers
+//!
+//! [initial_population]   # optional: generation 0 from saved genomes instead of fresh ones
+//! genomes_json = '[...]' # a results folder's population-final.json, inlined by the
+//!                        # CLI's `--population FILE`, so the file stays self-contained
 //! ```
 //!
 //! Parsing is strict: every error names its key.
@@ -74,8 +78,36 @@ pub struct Experiment {
     pub neat: NeatConfig,
     pub task: TaskConfig,
     pub evaluation: EvaluationSection,
+    /// Generation 0's genomes, when the run is seeded from a saved population.
+    pub initial_population: Option<Vec<neatwalk_shared::Genome>>,
     /// The file as submitted.
     pub source: String,
+}
+
+/// `[initial_population]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct InitialPopulationSection {
+    /// A JSON array of genomes (the format of `population-final.json`).
+    genomes_json: String,
+}
+
+/// The tables an experiment file may have.
+const TABLES: [&str; 6] = ["experiment", "budget", "neat", "task", "evaluation", "initial_population"];
+
+/// Sets `[initial_population] genomes_json` of an experiment file to the genomes of a
+/// `population-final.json`, keeping the rest of the file as written.
+pub fn with_initial_population(source: &str, population_json: &str) -> Result<String, ConfigError> {
+    let mut table: toml::Table = source
+        .parse()
+        .map_err(|e: toml::de::Error| ConfigError::new("(file)", format!("not valid TOML: {}", e.message())))?;
+    let genomes: Vec<neatwalk_shared::Genome> = serde_json::from_str(population_json).map_err(|e| {
+        ConfigError::new("initial_population.genomes_json", format!("not a JSON array of genomes: {e}"))
+    })?;
+    let mut section = toml::Table::new();
+    section.insert("genomes_json".into(), toml::Value::String(serde_json::to_string(&genomes).expect("genomes")));
+    table.insert("initial_population".into(), toml::Value::Table(section));
+    Ok(toml::to_string(&table).expect("a TOML table serialises"))
 }
 
 fn section<T: serde::de::DeserializeOwned>(table: &toml::Table, key: &str) -> Result<Option<T>, ConfigError> {
@@ -100,11 +132,11 @@ impl Experiment {
             .parse()
             .map_err(|e: toml::de::Error| ConfigError::new("(file)", format!("not valid TOML: {}", e.message())))?;
         for key in table.keys() {
-            if !["experiment", "budget", "neat", "task", "evaluation"].contains(&key.as_str()) {
-                return Err(ConfigError::new(
-                    key.clone(),
-                    "unknown table; expected experiment, budget, neat, task, evaluation",
-                ));
+            if key == "sweep" {
+                return Err(ConfigError::new("sweep", "a sweep file is run by `coordinator sweep`, not submitted"));
+            }
+            if !TABLES.contains(&key.as_str()) {
+                return Err(ConfigError::new(key.clone(), format!("unknown table; expected {}", TABLES.join(", "))));
             }
         }
         let experiment: ExperimentSection =
@@ -132,7 +164,7 @@ impl Experiment {
         if evaluation.max_attempts == 0 {
             return Err(ConfigError::new("evaluation.max_attempts", "must be at least 1"));
         }
-        if registry::task_shape(&experiment.task).is_none() {
+        if !registry::TASKS.contains(&experiment.task.as_str()) {
             return Err(ConfigError::new(
                 "experiment.task",
                 format!("unknown task {:?}; known: {}", experiment.task, registry::TASKS.join(", ")),
@@ -152,12 +184,54 @@ impl Experiment {
             }
             _ => ConfigError::new("task", e),
         })?;
-        Ok(Experiment { experiment, budget, neat, task, evaluation, source: text.to_string() })
+        let mut parsed = Experiment {
+            experiment,
+            budget,
+            neat,
+            task,
+            evaluation,
+            initial_population: None,
+            source: text.to_string(),
+        };
+        if let Some(section) = section::<InitialPopulationSection>(&table, "initial_population")? {
+            let key = "initial_population.genomes_json";
+            let genomes: Vec<neatwalk_shared::Genome> = serde_json::from_str(&section.genomes_json)
+                .map_err(|e| ConfigError::new(key, format!("not a JSON array of genomes: {e}")))?;
+            let (inputs, outputs) = parsed.shape();
+            if let Some(i) = genomes.iter().position(|g| (g.num_inputs, g.num_outputs) != (inputs, outputs)) {
+                return Err(ConfigError::new(
+                    key,
+                    format!(
+                        "genome {i} has {} inputs and {} outputs; the task has {inputs} and {outputs}",
+                        genomes[i].num_inputs, genomes[i].num_outputs
+                    ),
+                ));
+            }
+            // Built once here so a bad seed population is refused at submit, not at start.
+            crate::neat::Population::from_genomes(parsed.neat.clone(), genomes.clone(), parsed.experiment.seed)
+                .map_err(|e| ConfigError::new(key, e.to_string()))?;
+            parsed.initial_population = Some(genomes);
+        }
+        Ok(parsed)
+    }
+
+    /// Generation 0: fresh genomes from the seed, or the saved ones.
+    pub fn first_population(&self) -> crate::neat::Population {
+        match &self.initial_population {
+            Some(genomes) => {
+                crate::neat::Population::from_genomes(self.neat.clone(), genomes.clone(), self.experiment.seed)
+                    .expect("checked at parse")
+            }
+            None => {
+                let (inputs, outputs) = self.shape();
+                crate::neat::Population::new(self.neat.clone(), inputs, outputs, self.experiment.seed)
+            }
+        }
     }
 
     /// Input and output counts of the task.
     pub fn shape(&self) -> (u32, u32) {
-        registry::task_shape(&self.experiment.task).expect("validated task")
+        registry::task_shape(&self.experiment.task, &self.task).expect("validated task")
     }
 
     /// The task spec sent to workers, as TOML.
@@ -203,5 +277,30 @@ mod tests {
         let walk = XOR.replace("\"xor\"", "\"biped-walk\"");
         assert_eq!(key(&format!("{walk}[task]\nphysics_hz = 5.0\n")), "task.physics_hz");
         assert!(Experiment::parse(&format!("{walk}[task]\nphysics_hz = 240.0\n")).is_ok());
+    }
+
+    #[test]
+    fn a_saved_population_seeds_generation_zero() {
+        let saved = Experiment::parse(XOR).unwrap().first_population();
+        let genomes: Vec<&neatwalk_shared::Genome> = saved.members().iter().map(|m| &m.genome).collect();
+        let json = serde_json::to_string(&genomes).unwrap();
+        let seeded = with_initial_population(&XOR.replace("seed = 1", "seed = 99"), &json).unwrap();
+        let e = Experiment::parse(&seeded).unwrap();
+        assert_eq!(e.experiment.seed, 99, "the rest of the file is kept");
+        let first = e.first_population();
+        let again: Vec<&neatwalk_shared::Genome> = first.members().iter().map(|m| &m.genome).collect();
+        assert_eq!(again, genomes, "generation 0 is the saved genomes, not fresh ones from seed 99");
+
+        let key = |text: &str| Experiment::parse(text).unwrap_err();
+        let e = key(&format!("{XOR}[initial_population]\ngenomes_json = 'not json'\n"));
+        assert_eq!(e.key, "initial_population.genomes_json");
+        // A population of another task's shape is refused by name.
+        let walk = XOR.replace("\"xor\"", "\"biped-walk\"");
+        let e = key(&with_initial_population(&walk, &json).unwrap());
+        assert!(e.key == "initial_population.genomes_json" && e.problem.contains("3 inputs"), "{e}");
+        assert_eq!(
+            key(&format!("{XOR}[initial_population]\ngenomes_json = '[]'\n")).key,
+            "initial_population.genomes_json"
+        );
     }
 }

@@ -133,12 +133,20 @@ pub fn to_rust(
 
 /// Input and output names for a task (or generic names for an unknown layout).
 pub fn io_names(task: Option<&str>, genome: &Genome) -> (Vec<String>, Vec<String>) {
-    let from_task = task.and_then(|t| {
-        let config = neatwalk_worker::registry::TaskConfig { output_activation: Activation::TwoTanh, biped: None };
-        neatwalk_worker::registry::build_task(t, &config).ok()
-    });
-    match from_task {
-        Some(t) if t.input_names().len() == genome.num_inputs as usize => (t.input_names(), t.output_names()),
+    use neatwalk_shared::biped;
+    let names = match task {
+        // The genome's own input count says whether the run had the gait clock.
+        Some(t) if biped::TASK_NAMES.contains(&t) => {
+            Some((biped::input_names(genome.num_inputs as usize == biped::MAX_INPUTS), biped::output_names()))
+        }
+        Some(t) => {
+            let config = neatwalk_worker::registry::TaskConfig { output_activation: Activation::TwoTanh, biped: None };
+            neatwalk_worker::registry::build_task(t, &config).ok().map(|t| (t.input_names(), t.output_names()))
+        }
+        None => None,
+    };
+    match names {
+        Some((i, o)) if i.len() == genome.num_inputs as usize && o.len() == genome.num_outputs as usize => (i, o),
         _ => (
             (0..genome.num_inputs).map(|i| format!("input {i}")).collect(),
             (0..genome.num_outputs).map(|i| format!("output {i}")).collect(),

@@ -3,7 +3,8 @@
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use neatwalk_coordinator::auth::{Tokens, load_token};
-use neatwalk_coordinator::cli::{Client, print_summary, run_embedded};
+use neatwalk_coordinator::cli::{Client, print_summary, read_experiment, run_embedded, run_embedded_many};
+use neatwalk_coordinator::experiment::Experiment;
 use neatwalk_coordinator::serve::{ServeOptions, serve};
 use std::path::PathBuf;
 
@@ -53,9 +54,45 @@ enum Command {
         threads: Option<usize>,
         #[arg(long, default_value = "runs/latest")]
         out: PathBuf,
+        /// Generations drawn as gait GIFs, e.g. `20,40,60,80` (default: 4 evenly spaced and the last).
+        #[arg(long, value_delimiter = ',')]
+        gif_generations: Option<Vec<u64>>,
+        /// Seed population: a results folder's `population-final.json` becomes generation 0.
+        #[arg(long)]
+        population: Option<PathBuf>,
     },
     /// Submit an experiment file; prints its id.
-    Submit { experiment: PathBuf },
+    Submit {
+        experiment: PathBuf,
+        /// Seed population: a results folder's `population-final.json` becomes generation 0.
+        #[arg(long)]
+        population: Option<PathBuf>,
+    },
+    /// Run the grid of a sweep file (`[sweep]`: values per key, and seeds): embedded, with
+    /// results in OUT/<setting>/seed-N and a table; or, with --submit, sent to --addr.
+    Sweep {
+        experiment: PathBuf,
+        /// Seed population for every variant (`population-final.json`).
+        #[arg(long)]
+        population: Option<PathBuf>,
+        #[arg(long, default_value_t = 2)]
+        workers: usize,
+        /// Threads per worker (default: cores / workers).
+        #[arg(long)]
+        threads: Option<usize>,
+        #[arg(long, default_value = "runs/sweep")]
+        out: PathBuf,
+        /// Submit the variants to the coordinator at --addr and print their ids instead.
+        #[arg(long)]
+        submit: bool,
+        /// Seeds per setting, overriding `sweep.seeds` (a file without `[sweep]` then runs
+        /// as a sweep over seeds only).
+        #[arg(long)]
+        seeds: Option<u32>,
+        /// Add a key to the grid: `--values neat.max_offspring=5,10,15` (TOML values).
+        #[arg(long = "values")]
+        values: Vec<String>,
+    },
     /// Follow an experiment until it ends.
     Watch { id: String },
     /// One experiment's summary.
@@ -104,7 +141,32 @@ enum Command {
         data: PathBuf,
         #[arg(long)]
         out: PathBuf,
+        /// Generations drawn as gait GIFs, e.g. `20,40,60,80` (default: 4 evenly spaced and the last).
+        #[arg(long, value_delimiter = ',')]
+        gif_generations: Option<Vec<u64>>,
     },
+}
+
+/// Per variant its best fitness, then per setting the median and range over seeds.
+fn print_sweep_table(variants: &[neatwalk_coordinator::sweep::Variant], summaries: &[serde_json::Value]) {
+    let best = |s: &serde_json::Value| s["best_fitness"].as_f64().unwrap_or(f64::NAN);
+    println!("{:<40} {:>6} {:>12} {:>10}", "setting", "seed", "best", "best gen");
+    for (v, s) in variants.iter().zip(summaries) {
+        println!("{:<40} {:>6} {:>12.4} {:>10}", v.setting, v.seed, best(s), s["best_generation"]);
+    }
+    println!("\n{:<40} {:>6} {:>12} {:>12} {:>12}", "setting", "runs", "median best", "min", "max");
+    let mut settings: Vec<&str> = variants.iter().map(|v| v.setting.as_str()).collect();
+    settings.dedup();
+    for setting in settings {
+        let values: Vec<f64> =
+            variants.iter().zip(summaries).filter(|(v, _)| v.setting == setting).map(|(_, s)| best(s)).collect();
+        let (lo, hi) = values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+        println!(
+            "{setting:<40} {:>6} {:>12.4} {lo:>12.4} {hi:>12.4}",
+            values.len(),
+            neatwalk_coordinator::bench::median(&values)
+        );
+    }
 }
 
 async fn shutdown_signal() {
@@ -157,16 +219,42 @@ async fn main() -> anyhow::Result<()> {
             )
             .await?;
         }
-        Command::Run { ref experiment, workers, threads, ref out } => {
-            let summary = run_embedded(experiment, workers, threads, out).await?;
+        Command::Run { ref experiment, workers, threads, ref out, ref gif_generations, ref population } => {
+            let source = read_experiment(experiment, population.as_deref())?;
+            Experiment::parse(&source).map_err(|e| anyhow::anyhow!("{}: {e}", experiment.display()))?;
+            let summary = run_embedded(&source, workers, threads, out, gif_generations.as_deref()).await?;
             println!("{}", serde_json::to_string_pretty(&summary)?);
             eprintln!("results in {}", out.display());
         }
-        Command::Submit { ref experiment } => {
-            let text =
-                std::fs::read_to_string(experiment).with_context(|| format!("cannot read {}", experiment.display()))?;
+        Command::Submit { ref experiment, ref population } => {
+            let text = read_experiment(experiment, population.as_deref())?;
             let id = Client::connect(&cli.addr, &token()?).await?.submit(&text).await?;
             println!("{id}");
+        }
+        Command::Sweep { ref experiment, ref population, workers, threads, ref out, submit, seeds, ref values } => {
+            let mut source = read_experiment(experiment, population.as_deref())?;
+            let err = |e: neatwalk_coordinator::neat::ConfigError| anyhow::anyhow!("{}: {e}", experiment.display());
+            if let Some(n) = seeds {
+                source = neatwalk_coordinator::sweep::with_seeds(&source, n).map_err(err)?;
+            }
+            for v in values {
+                source = neatwalk_coordinator::sweep::with_values(&source, v).map_err(err)?;
+            }
+            let variants = neatwalk_coordinator::sweep::expand(&source)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", experiment.display()))?;
+            if submit {
+                let mut client = Client::connect(&cli.addr, &token()?).await?;
+                for v in &variants {
+                    println!("{}  {}  seed {}", client.submit(&v.source).await?, v.setting, v.seed);
+                }
+            } else {
+                let runs: Vec<(String, PathBuf)> =
+                    variants.iter().map(|v| (v.source.clone(), out.join(v.dir()))).collect();
+                // No gait GIFs: a sweep is read from its curves (`coordinator compare`).
+                let summaries = run_embedded_many(&runs, &out.join("store"), workers, threads, Some(&[])).await?;
+                print_sweep_table(&variants, &summaries);
+                eprintln!("results in {}/<setting>/seed-N", out.display());
+            }
         }
         Command::Watch { ref id } => {
             let e = Client::connect(&cli.addr, &token()?).await?.watch(id, false).await?;
@@ -221,8 +309,8 @@ async fn main() -> anyhow::Result<()> {
             print!("{}", neatwalk_coordinator::results::compare(dirs, threshold, out)?);
             eprintln!("chart written to {}", out.display());
         }
-        Command::Report { ref id, ref data, ref out } => {
-            let summary = neatwalk_coordinator::results::write(data, id, out)?;
+        Command::Report { ref id, ref data, ref out, ref gif_generations } => {
+            let summary = neatwalk_coordinator::results::write(data, id, out, gif_generations.as_deref())?;
             println!("{}", serde_json::to_string_pretty(&summary)?);
         }
     }

@@ -1,5 +1,6 @@
 //! Plots as self-contained SVG (written by hand: a few lines of markup beat a plotting
-//! crate's compile time for two line charts).
+//! crate's compile time for two line charts), and the line chart also as a PNG drawn
+//! with the worker's `Raster` (for viewers and documents that do not show SVG).
 //!
 //! Every curve carries its data in a `data-values` attribute, so tests (and anyone) can
 //! check that what is drawn is what the stats say.
@@ -27,15 +28,7 @@ fn escape(s: &str) -> String {
 /// A line chart of `series` against generation, with axes, ticks and a legend (in the
 /// same order and colours as the curves).
 pub fn line_chart(title: &str, y_label: &str, series: &[Series]) -> String {
-    let n = series.iter().map(|s| s.values.len()).max().unwrap_or(0).max(1);
-    let finite = series.iter().flat_map(|s| s.values.iter().copied()).filter(|v| v.is_finite());
-    let (mut lo, mut hi) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
-    if !lo.is_finite() {
-        (lo, hi) = (0.0, 1.0);
-    }
-    if hi - lo < 1e-12 {
-        hi = lo + 1.0;
-    }
+    let (n, lo, hi) = chart_range(series);
     let x = |i: usize| LEFT + (W - LEFT - RIGHT) * if n > 1 { i as f64 / (n - 1) as f64 } else { 0.5 };
     let y = |v: f64| TOP + (H - TOP - BOTTOM) * (1.0 - (v - lo) / (hi - lo));
     let mut svg = String::new();
@@ -110,6 +103,87 @@ pub fn line_chart(title: &str, y_label: &str, series: &[Series]) -> String {
     }
     svg.push_str("</svg>\n");
     svg
+}
+
+/// Generations and value range a line chart spans (a flat or empty chart gets a unit range).
+fn chart_range(series: &[Series]) -> (usize, f64, f64) {
+    let n = series.iter().map(|s| s.values.len()).max().unwrap_or(0).max(1);
+    let finite = series.iter().flat_map(|s| s.values.iter().copied()).filter(|v| v.is_finite());
+    let (mut lo, mut hi) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    if !lo.is_finite() {
+        (lo, hi) = (0.0, 1.0);
+    }
+    if hi - lo < 1e-12 {
+        hi = lo + 1.0;
+    }
+    (n, lo, hi)
+}
+
+/// `#rgb` or `#rrggbb` as bytes (black for anything else).
+fn rgb(colour: &str) -> [u8; 3] {
+    let hex = colour.trim_start_matches('#');
+    let digit = |i: usize, len: usize| u8::from_str_radix(hex.get(i..i + len).unwrap_or("0"), 16).unwrap_or(0);
+    match hex.len() {
+        3 => [digit(0, 1) * 17, digit(1, 1) * 17, digit(2, 1) * 17],
+        6 => [digit(0, 2), digit(2, 2), digit(4, 2)],
+        _ => [0, 0, 0],
+    }
+}
+
+/// The same chart as [`line_chart`], same layout and colours, as PNG bytes.
+pub fn line_chart_png(title: &str, y_label: &str, series: &[Series]) -> Vec<u8> {
+    use neatwalk_worker::raster::{CHAR_WIDTH, Raster};
+    const GRID: u8 = 1;
+    const FRAME: u8 = 2;
+    const TEXT: u8 = 3;
+    let (n, lo, hi) = chart_range(series);
+    let x = |i: usize| (LEFT + (W - LEFT - RIGHT) * if n > 1 { i as f64 / (n - 1) as f64 } else { 0.5 }) as f32;
+    let y = |v: f64| (TOP + (H - TOP - BOTTOM) * (1.0 - (v - lo) / (hi - lo))) as f32;
+    let mut r = Raster::new(W as u32, H as u32); // colour 0: the white background
+    let text_width = |s: &str, scale: i32| s.chars().count() as i32 * CHAR_WIDTH * scale;
+    r.text(((LEFT + W - RIGHT) / 2.0) as i32 - text_width(title, 2) / 2, 12, title, 2, TEXT);
+    r.text(8, 12, y_label, 2, TEXT);
+    for k in 0..=4 {
+        let v = lo + (hi - lo) * k as f64 / 4.0;
+        r.line((LEFT as f32, y(v)), ((W - RIGHT) as f32, y(v)), 1.0, GRID);
+        let label = format_tick(v);
+        r.text(LEFT as i32 - 6 - text_width(&label, 2), y(v) as i32 - 5, &label, 2, TEXT);
+    }
+    let ticks = (n - 1).clamp(1, 10);
+    for k in 0..=ticks {
+        let g = ((n - 1) * k / ticks).to_string();
+        r.text(x((n - 1) * k / ticks) as i32 - text_width(&g, 2) / 2, (H - BOTTOM) as i32 + 8, &g, 2, TEXT);
+    }
+    r.text(((LEFT + W - RIGHT) / 2.0) as i32 - text_width("generation", 2) / 2, H as i32 - 20, "generation", 2, TEXT);
+    let (x0, y0, x1, y1) = (LEFT as f32, TOP as f32, (W - RIGHT) as f32, (H - BOTTOM) as f32);
+    for (a, b) in [((x0, y0), (x1, y0)), ((x1, y0), (x1, y1)), ((x1, y1), (x0, y1)), ((x0, y1), (x0, y0))] {
+        r.line(a, b, 1.0, FRAME);
+    }
+    let mut palette = vec![255, 255, 255, 221, 221, 221, 68, 68, 68, 0, 0, 0];
+    for (k, s) in series.iter().enumerate() {
+        let c = 4 + k.min(251) as u8;
+        palette.extend(rgb(s.colour));
+        let points: Vec<(f32, f32)> =
+            s.values.iter().enumerate().filter(|(_, v)| v.is_finite()).map(|(i, v)| (x(i), y(*v))).collect();
+        for w in points.windows(2) {
+            r.line(w[0], w[1], 2.0, c);
+        }
+        if let [only] = points[..] {
+            r.line(only, only, 3.0, c);
+        }
+        let ly = (TOP + 10.0 + 20.0 * k as f64) as f32;
+        r.line(((W - RIGHT + 12.0) as f32, ly), ((W - RIGHT + 36.0) as f32, ly), 3.0, c);
+        r.text((W - RIGHT + 42.0) as i32, ly as i32 - 5, s.name, 2, TEXT);
+    }
+    let mut bytes = Vec::new();
+    let mut encoder = png::Encoder::new(&mut bytes, r.width, r.height);
+    encoder.set_color(png::ColorType::Indexed);
+    encoder.set_depth(png::BitDepth::Eight);
+    encoder.set_palette(palette);
+    let mut writer = encoder.write_header().expect("PNG header into memory");
+    writer.write_image_data(&r.pixels).expect("PNG data into memory");
+    writer.finish().expect("PNG end into memory");
+    bytes
 }
 
 fn format_tick(v: f64) -> String {
@@ -277,7 +351,7 @@ mod tests {
     #[test]
     fn the_network_drawing_has_every_node_and_gene() {
         let g = neatwalk_worker::bench::evolved_sized_genome(5, 1);
-        let names = neatwalk_shared::biped::input_names();
+        let names = neatwalk_shared::biped::input_names(false);
         let svg = network(&g, &names, &neatwalk_shared::biped::output_names());
         assert_eq!(svg.matches("class=\"node\"").count(), g.nodes.len());
         assert_eq!(svg.matches("class=\"gene\"").count(), g.connections.len());

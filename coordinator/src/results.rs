@@ -4,7 +4,7 @@
 //! `best/gen-NNNN.json` (each generation's best genome, with fitness and metrics: the
 //! format `worker replay` and `coordinator export` read), `population-final.json` (the
 //! last finished generation's genomes, re-loadable as a seed population),
-//! `fitness.svg` (max / mean / min per generation), `species.svg` (species sizes
+//! `fitness.svg` and `fitness.png` (max / mean / min per generation), `species.svg` (species sizes
 //! stacked), `network.svg` (the best genome in
 //! layers), for biped tasks `gait-gen-NNNN.gif` (the best genome of four evenly spaced
 //! generations and the last, replayed with its evaluation seed), `summary.json`, and
@@ -12,7 +12,7 @@
 
 use crate::service::stats_from_json;
 use crate::store::Store;
-use anyhow::Context;
+use anyhow::{Context, bail};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -21,7 +21,15 @@ const METRICS: [&str; 8] =
     ["distance", "steps_survived", "fell", "mean_abs_pitch", "steps_right", "steps_left", "effort", "error"];
 
 /// Writes the results folder of `experiment_id` from the store in `data_dir`.
-pub fn write(data_dir: &Path, experiment_id: &str, out: &Path) -> anyhow::Result<serde_json::Value> {
+///
+/// `gif_generations` chooses the generations drawn as gait GIFs (default:
+/// [`gait_generations`]); a generation the run does not have is an error.
+pub fn write(
+    data_dir: &Path,
+    experiment_id: &str,
+    out: &Path,
+    gif_generations: Option<&[u64]>,
+) -> anyhow::Result<serde_json::Value> {
     let store = Store::open(data_dir)?;
     let stored = store
         .experiments()?
@@ -82,15 +90,13 @@ pub fn write(data_dir: &Path, experiment_id: &str, out: &Path) -> anyhow::Result
         values: stats.iter().map(f).collect(),
     };
     let title = format!("{experiment_id}: fitness per generation");
-    let chart = crate::plot::line_chart(
-        &title,
-        "fitness",
-        &[
-            curve("max", "#c0392b", |s| s.max_fitness),
-            curve("mean", "#2471a3", |s| s.mean_fitness),
-            curve("min", "#7f8c8d", |s| s.min_fitness),
-        ],
-    );
+    let curves = [
+        curve("max", "#c0392b", |s| s.max_fitness),
+        curve("mean", "#2471a3", |s| s.mean_fitness),
+        curve("min", "#7f8c8d", |s| s.min_fitness),
+    ];
+    let chart = crate::plot::line_chart(&title, "fitness", &curves);
+    std::fs::write(out.join("fitness.png"), crate::plot::line_chart_png(&title, "fitness", &curves))?;
     std::fs::write(out.join("fitness.svg"), chart)?;
     let species: Vec<Vec<(u64, u32)>> =
         stats.iter().map(|s| s.species_ids.iter().copied().zip(s.species_sizes.iter().copied()).collect()).collect();
@@ -110,7 +116,15 @@ pub fn write(data_dir: &Path, experiment_id: &str, out: &Path) -> anyhow::Result
             std::fs::write(out.join("network.svg"), crate::plot::network(&genome, &inputs, &outputs))?;
         }
     }
-    let gifs = write_gaits(&stored.source, &generations, out)?;
+    let count = generations.len() as u64;
+    let chosen = gif_generations.map_or_else(|| gait_generations(count), <[u64]>::to_vec);
+    if let Some(g) = chosen.iter().find(|&&g| g >= count) {
+        bail!(
+            "--gif-generations: generation {g} does not exist (the run has generations 0 to {})",
+            count.saturating_sub(1)
+        );
+    }
+    let gifs = write_gaits(&stored.source, &generations, &chosen, out)?;
     let summary = serde_json::json!({
         "experiment_id": experiment_id,
         "state": stored.state,
@@ -138,7 +152,12 @@ pub fn gait_generations(count: u64) -> Vec<u64> {
 
 /// For biped tasks, `gait-gen-NNNN.gif` of the best genome of the chosen generations,
 /// replayed with the seed it was evaluated with. Returns the file names.
-fn write_gaits(source: &str, generations: &[(u64, String, String)], out: &Path) -> anyhow::Result<Vec<String>> {
+fn write_gaits(
+    source: &str,
+    generations: &[(u64, String, String)],
+    chosen: &[u64],
+    out: &Path,
+) -> anyhow::Result<Vec<String>> {
     let experiment = crate::experiment::Experiment::parse(source).map_err(|e| anyhow::anyhow!("{e}"))?;
     let Some(objective) = neatwalk_worker::task::Objective::from_task_name(&experiment.experiment.task) else {
         return Ok(Vec::new());
@@ -146,7 +165,7 @@ fn write_gaits(source: &str, generations: &[(u64, String, String)], out: &Path) 
     let task = neatwalk_worker::task::BipedTask::new(objective, experiment.task.biped.clone().unwrap_or_default())?;
     let every = (task.sim().config().physics_hz / 25.0).round().max(1.0) as u32;
     let mut names = Vec::new();
-    for g in gait_generations(generations.len() as u64) {
+    for &g in chosen {
         let best: serde_json::Value = serde_json::from_str(&generations[g as usize].2)?;
         let genome: neatwalk_shared::Genome = serde_json::from_value(best["genome"].clone())?;
         let mut net = neatwalk_shared::Network::compile(&genome)?;
@@ -234,6 +253,8 @@ pub struct RunCurve {
     pub max_fitness: Vec<f64>,
     pub best_hidden: Vec<f64>,
     pub best_connections: Vec<f64>,
+    /// Sum of the generations' wall times (s).
+    pub wall_s: f64,
 }
 
 /// Reads `stats.csv` of a results folder.
@@ -245,18 +266,22 @@ pub fn read_curve(dir: &Path) -> anyhow::Result<RunCurve> {
     let col =
         |name: &str| header.iter().position(|h| *h == name).with_context(|| format!("stats.csv has no {name} column"));
     let (m, h, c) = (col("max_fitness")?, col("best_hidden_nodes")?, col("best_enabled_connections")?);
-    let mut curve = RunCurve {
-        name: dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned()),
-        max_fitness: Vec::new(),
-        best_hidden: Vec::new(),
-        best_connections: Vec::new(),
+    let w = header.iter().position(|h| *h == "wall_ms");
+    let file = dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned());
+    // A sweep's folders are `<setting>/seed-N`: the setting is part of the name.
+    let name = match dir.parent().and_then(Path::file_name) {
+        Some(parent) if file.starts_with("seed-") => format!("{}/{file}", parent.to_string_lossy()),
+        _ => file,
     };
+    let mut curve =
+        RunCurve { name, max_fitness: Vec::new(), best_hidden: Vec::new(), best_connections: Vec::new(), wall_s: 0.0 };
     for line in lines {
         let cells: Vec<&str> = line.split(',').collect();
         let get = |i: usize| cells.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
         curve.max_fitness.push(get(m));
         curve.best_hidden.push(get(h));
         curve.best_connections.push(get(c));
+        curve.wall_s += w.map_or(f64::NAN, |w| get(w) / 1000.0);
     }
     Ok(curve)
 }
@@ -278,8 +303,8 @@ pub fn compare(dirs: &[std::path::PathBuf], threshold: Option<f64>, out: &Path) 
         .collect();
     std::fs::write(out, crate::plot::line_chart("best fitness per generation", "best fitness", &series))?;
     let mut table = format!(
-        "{:<24} {:>6} {:>12} {:>12} {:>8} {:>8}\n",
-        "run", "gens", "final best", "reached at", "hidden", "conns"
+        "{:<32} {:>6} {:>12} {:>12} {:>8} {:>8} {:>8}\n",
+        "run", "gens", "final best", "reached at", "hidden", "conns", "wall s"
     );
     for c in &curves {
         let reached = threshold
@@ -288,13 +313,27 @@ pub fn compare(dirs: &[std::path::PathBuf], threshold: Option<f64>, out: &Path) 
         let last = |v: &[f64]| v.last().copied().unwrap_or(f64::NAN);
         writeln!(
             table,
-            "{:<24} {:>6} {:>12.4} {:>12} {:>8} {:>8}",
+            "{:<32} {:>6} {:>12.4} {:>12} {:>8} {:>8} {:>8.1}",
             c.name,
             c.max_fitness.len(),
             last(&c.max_fitness),
             reached,
             last(&c.best_hidden),
-            last(&c.best_connections)
+            last(&c.best_connections),
+            c.wall_s
+        )?;
+    }
+    let finals: Vec<f64> = curves.iter().filter_map(|c| c.max_fitness.last().copied()).collect();
+    writeln!(table, "median final best over {} runs: {:.4}", curves.len(), crate::bench::median(&finals))?;
+    if let Some(t) = threshold {
+        let reached: Vec<f64> =
+            curves.iter().filter_map(|c| c.max_fitness.iter().position(|f| *f >= t)).map(|g| g as f64).collect();
+        writeln!(
+            table,
+            "reached {t}: {}/{} runs, median generation {}",
+            reached.len(),
+            curves.len(),
+            if reached.is_empty() { "-".to_string() } else { crate::bench::median(&reached).to_string() }
         )?;
     }
     Ok(table)
@@ -323,9 +362,15 @@ mod compare_tests {
         assert!(svg.contains("data-name=\"a\" data-values=\"0.0 2.0 4.0\""));
         assert!(svg.contains("data-name=\"b\" data-values=\"0.0 2.0 4.0 6.0 8.0\""));
         let rows: Vec<&str> = table.lines().collect();
-        assert_eq!(rows.len(), 3);
+        assert_eq!(rows.len(), 5);
+        assert_eq!(rows[3], "median final best over 2 runs: 6.0000");
+        assert_eq!(rows[4], "reached 5: 1/2 runs, median generation 3");
         assert!(rows[1].starts_with('a') && rows[1].contains(" - "), "a never reaches 5: {}", rows[1]);
         assert!(rows[2].split_whitespace().nth(3) == Some("3"), "b reaches 5 at generation 3: {}", rows[2]);
+        // A sweep's `<setting>/seed-N` folders keep their setting in the name.
+        std::fs::create_dir_all(root.join("k=1")).unwrap();
+        std::fs::rename(root.join("a"), root.join("k=1").join("seed-3")).unwrap();
+        assert_eq!(read_curve(&root.join("k=1").join("seed-3")).unwrap().name, "k=1/seed-3");
         let _ = std::fs::remove_dir_all(&root);
     }
 }

@@ -153,12 +153,6 @@ fn same_bits(a: &v1::Evaluation, b: &v1::Evaluation) -> bool {
 }
 
 impl Run {
-    /// Generation 0 of an experiment.
-    fn first_population(experiment: &Experiment) -> Population {
-        let (inputs, outputs) = experiment.shape();
-        Population::new(experiment.neat.clone(), inputs, outputs, experiment.experiment.seed)
-    }
-
     fn new(id: String, experiment: Experiment, population: Population, submitted_unix_ms: i64) -> Run {
         let task_toml = experiment.task_toml();
         let task_hash = task_hash(&experiment.experiment.task, &task_toml);
@@ -678,7 +672,7 @@ impl Coordinator {
             // Resume point: the last finished generation's state, advanced once (the
             // engine is deterministic, so this is the generation that was running).
             let population = match inner.store.last_state(&stored.id)? {
-                None => Run::first_population(&experiment),
+                None => experiment.first_population(),
                 Some((generation, json)) => match Population::from_json(&json) {
                     Ok(mut p) if p.generation() == generation => match p.advance() {
                         Ok(_) => p,
@@ -693,7 +687,7 @@ impl Coordinator {
                         tracing::error!(experiment = %stored.id, "{msg}");
                         inner.store.set_state(&stored.id, "failed", &msg)?;
                         state = RunState::Failed(msg);
-                        Run::first_population(&experiment)
+                        experiment.first_population()
                     }
                 },
             };
@@ -736,7 +730,7 @@ impl Coordinator {
         let submitted = now_unix_ms();
         inner.store.insert_experiment(&id, source, submitted).map_err(|e| Status::internal(e.to_string()))?;
         tracing::info!(experiment = %id, task = %experiment.experiment.task, "experiment submitted");
-        let population = Run::first_population(&experiment);
+        let population = experiment.first_population();
         let run = Run::new(id.clone(), experiment, population, submitted);
         inner.runs.insert(id.clone(), run);
         inner.dispatch();

@@ -9,16 +9,18 @@
 //! | 0 | torso forward velocity | m/s | / 2 |
 //! | 1 | torso vertical velocity | m/s | / 2 |
 //! | 2 | torso pitch (about -y: positive leans back, as the reference) | rad | / pi |
-//! | 3-8 | hip_r, knee_r, ankle_r, hip_l, knee_l, ankle_l angles | rad | joint range mapped onto [-1, 1] |
+//! | 3-8 | hip_r, knee_r, ankle_r, hip_l, knee_l, ankle_l angles | rad | joint range onto [-1, 1], the inverse of the output mapping |
 //! | 9-14 | the same joints' angular velocities | rad/s | / 10 |
+//! | 15-16 | gait clock `sin`, `cos` of `2 pi gait_clock_hz t` (only when `gait_clock_hz > 0`) | - | - |
 //!
 //! The reference fed raw angles and per-step differences x 100 (1 m/s read as 0.417);
 //! physical units scaled by fixed constants make a controller independent of the step.
 //!
 //! ## Outputs (6)
 //! One target angle per joint, in the order above: the output is clipped to [-1, 1] and
-//! mapped linearly onto that joint's own range (the reference mapped the knees onto the
-//! ankles' range).
+//! mapped onto that joint's own range by `[task] target_mapping` (`TargetMapping`): by
+//! default 0 is the standing pose (see docs/DECISIONS.md); the reference mapped the knees
+//! onto the ankles' range.
 
 use serde::{Deserialize, Serialize};
 
@@ -28,11 +30,19 @@ pub const JOINT_NAMES: [&str; 6] = ["hip_r", "knee_r", "ankle_r", "hip_l", "knee
 /// The biped task names.
 pub const TASK_NAMES: [&str; 3] = ["biped-stand", "biped-walk", "biped-walk-distance"];
 
-/// Names of the 15 inputs.
-pub fn input_names() -> Vec<String> {
+/// Inputs without the gait clock.
+pub const BODY_INPUTS: usize = 15;
+/// Inputs with the gait clock.
+pub const MAX_INPUTS: usize = BODY_INPUTS + 2;
+
+/// Names of the inputs: the 15 body inputs, then the gait clock's two when `clock`.
+pub fn input_names(clock: bool) -> Vec<String> {
     let mut names = vec!["torso vx".to_string(), "torso vz".to_string(), "torso pitch".to_string()];
     names.extend(JOINT_NAMES.iter().map(|j| format!("{j} angle")));
     names.extend(JOINT_NAMES.iter().map(|j| format!("{j} velocity")));
+    if clock {
+        names.extend(["clock sin".to_string(), "clock cos".to_string()]);
+    }
     names
 }
 
@@ -65,6 +75,12 @@ pub struct BipedConfig {
     pub kd: f64,
     /// Friction coefficient of robot and ground (the reference's effective mu: 10).
     pub friction: f64,
+    /// How an output in [-1, 1] becomes a joint target.
+    pub target_mapping: TargetMapping,
+    /// Frequency (Hz) of the gait clock inputs `sin, cos(2 pi f t)`; 0: no clock, 15 inputs.
+    /// Without a bias or a clock a feed-forward controller can only walk by reflexes: the
+    /// clock gives it a rhythm to shape (docs/DECISIONS.md).
+    pub gait_clock_hz: f64,
     /// `biped-stand` constants.
     pub stand: StandConfig,
     /// `biped-walk` constants (the reference's walking fitness).
@@ -73,6 +89,48 @@ pub struct BipedConfig {
     pub walk_distance: WalkDistanceConfig,
     /// Seeded perturbations for robustness runs (off by default).
     pub perturbation: PerturbationConfig,
+}
+
+/// How a network output, clipped to [-1, 1], becomes a joint's target angle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TargetMapping {
+    /// `[-1, 0]` onto `[lower, 0]` and `[0, 1]` onto `[0, upper]`: an output of 0 holds the
+    /// model's zero (standing) pose for every joint, whatever the range's asymmetry.
+    #[default]
+    ZeroCentred,
+    /// `[-1, 1]` linearly onto `[lower, upper]` (SEED-SPEC §8's words): an output of 0 is
+    /// the middle of the range, which for the knees (`[-1.57, 0.2]`) is a 39-degree crouch.
+    Linear,
+}
+
+impl TargetMapping {
+    /// The target angle of a joint with range `[lower, upper]` for an output `o`
+    /// (NaN reads as 0; anything outside [-1, 1] is clipped).
+    pub fn target(self, o: f64, lower: f64, upper: f64) -> f64 {
+        let o = if o.is_nan() { 0.0 } else { o.clamp(-1.0, 1.0) };
+        match self {
+            TargetMapping::Linear => lower + (o + 1.0) / 2.0 * (upper - lower),
+            // A range that excludes 0 has no standing pose inside it: fall back to linear.
+            TargetMapping::ZeroCentred if lower > 0.0 || upper < 0.0 => TargetMapping::Linear.target(o, lower, upper),
+            TargetMapping::ZeroCentred if o < 0.0 => -o * lower,
+            TargetMapping::ZeroCentred => o * upper,
+        }
+    }
+
+    /// The inverse of [`TargetMapping::target`] on `[lower, upper]`: how a joint angle is
+    /// read as an input, so that an output wired to its joint's angle input with weight 1
+    /// holds the joint where it is, and the standing pose reads as 0 under `ZeroCentred`.
+    pub fn normalise(self, angle: f64, lower: f64, upper: f64) -> f64 {
+        match self {
+            TargetMapping::Linear => 2.0 * (angle - lower) / (upper - lower) - 1.0,
+            TargetMapping::ZeroCentred if lower > 0.0 || upper < 0.0 => {
+                TargetMapping::Linear.normalise(angle, lower, upper)
+            }
+            TargetMapping::ZeroCentred if angle < 0.0 => -angle / lower,
+            TargetMapping::ZeroCentred => angle / upper,
+        }
+    }
 }
 
 /// The reference's standing fitness: `base - height_weight*sum|z - target_height|/(target_height N)
@@ -123,11 +181,16 @@ pub struct WalkDistanceConfig {
     /// Upright means |pitch| below this (rad) and the torso above `upright_height`.
     pub upright_pitch: f64,
     pub upright_height: f64,
+    /// Points per metre of (capped) upright distance.
+    pub distance_weight: f64,
     pub step_bonus: f64,
     /// Steps beyond this many per leg earn no further bonus.
     pub max_bonus_steps: u32,
     pub pitch_penalty: f64,
     pub survival_weight: f64,
+    /// Distance counted per alternating step (m; 0: no cap). Without it NEAT's first
+    /// "walkers" hop or slide on both feet: the cap makes steps the only way forward.
+    pub stride_cap: f64,
 }
 
 /// Seeded perturbations (all from the episode seed).
@@ -157,6 +220,8 @@ impl Default for BipedConfig {
             kp: 1500.0,
             kd: 60.0,
             friction: 10.0,
+            target_mapping: TargetMapping::default(),
+            gait_clock_hz: 0.0,
             stand: StandConfig::default(),
             walk: WalkConfig::default(),
             walk_distance: WalkDistanceConfig::default(),
@@ -200,10 +265,12 @@ impl Default for WalkDistanceConfig {
         WalkDistanceConfig {
             upright_pitch: 0.6,
             upright_height: 0.8,
+            distance_weight: 1.0,
             step_bonus: 0.2,
             max_bonus_steps: 10,
             pitch_penalty: 1.0,
             survival_weight: 1.0,
+            stride_cap: 0.5,
         }
     }
 }
@@ -223,6 +290,11 @@ pub struct BipedConfigError {
 }
 
 impl BipedConfig {
+    /// Number of controller inputs under this config.
+    pub fn inputs(&self) -> usize {
+        if self.gait_clock_hz > 0.0 { MAX_INPUTS } else { BODY_INPUTS }
+    }
+
     /// Physics steps in one episode.
     pub fn episode_steps(&self) -> u64 {
         (self.episode_seconds * self.physics_hz).round() as u64
@@ -265,6 +337,7 @@ impl BipedConfig {
         check(e.kp > 0.0 && e.kp <= 1.0e6, "kp", "in (0, 1e6]", e.kp.to_string())?;
         check((0.0..=1.0e5).contains(&e.kd), "kd", "in [0, 1e5]", e.kd.to_string())?;
         check(e.friction > 0.0 && e.friction <= 100.0, "friction", "in (0, 100]", e.friction.to_string())?;
+        check((0.0..=20.0).contains(&e.gait_clock_hz), "gait_clock_hz", "in [0, 20]", e.gait_clock_hz.to_string())?;
         check(e.stand.target_height > 0.0, "stand.target_height", "positive", e.stand.target_height.to_string())?;
         check(
             (2..=1000).contains(&e.walk.checkpoints),
@@ -273,6 +346,12 @@ impl BipedConfig {
             e.walk.checkpoints.to_string(),
         )?;
         check(e.walk.sweep > 0.0 && e.walk.sweep < 3.2, "walk.sweep", "in (0, 3.2)", e.walk.sweep.to_string())?;
+        check(
+            (0.0..=10.0).contains(&e.walk_distance.stride_cap),
+            "walk_distance.stride_cap",
+            "in [0, 10]",
+            e.walk_distance.stride_cap.to_string(),
+        )?;
         check(e.walk.switch_window >= 1, "walk.switch_window", "at least 1", e.walk.switch_window.to_string())?;
         let p = &e.perturbation;
         check(
@@ -309,9 +388,10 @@ mod tests {
 
     #[test]
     fn names_have_the_right_counts() {
-        assert_eq!(input_names().len(), 15);
+        assert_eq!(input_names(false).len(), 15);
+        assert_eq!(input_names(true).len(), 17);
         assert_eq!(output_names().len(), 6);
-        assert_eq!(input_names()[3], "hip_r angle");
+        assert_eq!(input_names(false)[3], "hip_r angle");
     }
 
     #[test]
@@ -321,5 +401,42 @@ mod tests {
         let e = c.validate("task").unwrap_err();
         assert_eq!(e.key, "task.physics_hz");
         assert!(e.problem.contains("[30, 2000]"));
+    }
+
+    #[test]
+    fn zero_centred_mapping_holds_the_standing_pose_at_zero() {
+        let (lo, hi) = (-1.57, 0.2);
+        let z = TargetMapping::ZeroCentred;
+        assert_eq!(z.target(0.0, lo, hi), 0.0);
+        assert_eq!(z.target(f64::NAN, lo, hi), 0.0);
+        assert_eq!(z.target(-1.0, lo, hi), lo);
+        assert_eq!(z.target(1.0, lo, hi), hi);
+        assert_eq!(z.target(5.0, lo, hi), hi);
+        assert!((z.target(-0.5, lo, hi) - lo / 2.0).abs() < 1e-12);
+        // Monotone, so a controller's sign conventions survive the change of mapping.
+        let ts: Vec<f64> = (-10..=10).map(|k| z.target(k as f64 / 10.0, lo, hi)).collect();
+        assert!(ts.windows(2).all(|w| w[0] < w[1]));
+        let l = TargetMapping::Linear;
+        assert!((l.target(0.0, lo, hi) - (lo + hi) / 2.0).abs() < 1e-12);
+        assert_eq!(l.target(-1.0, lo, hi), lo);
+        // A range without 0 falls back to linear.
+        assert_eq!(z.target(0.0, 0.5, 1.5), 1.0);
+        // Reading an angle inverts the mapping.
+        for m in [z, l] {
+            for k in -10..=10 {
+                let o = k as f64 / 10.0;
+                assert!((m.normalise(m.target(o, lo, hi), lo, hi) - o).abs() < 1e-12, "{m:?} {o}");
+            }
+        }
+        assert_eq!(z.normalise(0.0, lo, hi), 0.0);
+    }
+
+    #[test]
+    fn the_clock_adds_two_inputs() {
+        assert_eq!(BipedConfig::default().inputs(), 15);
+        let c = BipedConfig { gait_clock_hz: 1.2, ..BipedConfig::default() };
+        assert_eq!(c.inputs(), 17);
+        let bad = BipedConfig { gait_clock_hz: -1.0, ..BipedConfig::default() };
+        assert_eq!(bad.validate("task").unwrap_err().key, "task.gait_clock_hz");
     }
 }

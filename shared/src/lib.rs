@@ -12,7 +12,7 @@
 //! | [`seed`] | portable seed derivation: (experiment seed, generation, genome id) -> episode seed |
 //! | [`task`] | the task trait every evaluator implements, and its result type |
 //! | [`xor`], [`double_pole`] | the NEAT validation tasks of the 2002 paper |
-//! | [`biped`] | the biped's controller interface (15 inputs, 6 outputs) and task config |
+//! | [`biped`] | the biped's controller interface (15 inputs, 17 with the gait clock; 6 outputs) and task config |
 
 pub mod activation;
 pub mod biped;

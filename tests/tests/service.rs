@@ -54,6 +54,24 @@ fn a_killed_worker_does_not_change_the_run() {
         let gif = std::fs::read(report.join(format!("gait-gen-{g:04}.gif"))).unwrap();
         assert_eq!(&gif[..6], b"GIF89a");
     }
+    // Chosen generations instead; one the run does not have is refused by its flag.
+    let (store, chosen) = (c.data.join("store"), c.data.join("chosen"));
+    let report_with = |gens: &str| {
+        let (store, out) = (store.to_str().unwrap(), chosen.to_str().unwrap());
+        c.cli(&["report", &id, "--data", store, "--out", out, "--gif-generations", gens]).unwrap()
+    };
+    let o = report_with("2,5");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut gifs: Vec<String> = std::fs::read_dir(&chosen)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".gif"))
+        .collect();
+    gifs.sort();
+    assert_eq!(gifs, ["gait-gen-0002.gif", "gait-gen-0005.gif"]);
+    let o = report_with("3,6");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("--gif-generations") && err.contains("generation 6"), "{err}");
 }
 
 #[test]
@@ -241,6 +259,7 @@ fn the_results_folder_has_its_files_and_the_plot_matches_the_stats() {
         "population-final.json",
         "summary.json",
         "fitness.svg",
+        "fitness.png",
         "species.svg",
         "network.svg",
         "report.html",
@@ -265,6 +284,14 @@ fn the_results_folder_has_its_files_and_the_plot_matches_the_stats() {
     let start = svg.find("data-name=\"max\" data-values=\"").unwrap() + "data-name=\"max\" data-values=\"".len();
     let drawn: Vec<f64> = svg[start..].split('"').next().unwrap().split(' ').map(|v| v.parse().unwrap()).collect();
     assert_eq!(drawn, max, "the plotted maxima are the stats' maxima");
+    // The PNG twin of the chart: a real PNG of the chart's size.
+    let png = std::fs::read(dir.join("fitness.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    assert_eq!(&png[12..16], b"IHDR");
+    assert_eq!(
+        (u32::from_be_bytes(png[16..20].try_into().unwrap()), u32::from_be_bytes(png[20..24].try_into().unwrap())),
+        (720, 420)
+    );
     let population: Vec<neatwalk_shared::Genome> =
         serde_json::from_str(&std::fs::read_to_string(dir.join("population-final.json")).unwrap()).unwrap();
     assert_eq!(population.len(), 150);

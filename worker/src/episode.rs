@@ -1,8 +1,9 @@
 //! Running one episode: controller in the loop, perturbations, and the per-step record
 //! that fitness functions, metrics and replays read.
 
-use crate::controller::{Controller, INPUTS, observe};
+use crate::controller::{Controller, observe};
 use crate::sim::{BipedSim, LinkPose};
+use neatwalk_shared::biped::MAX_INPUTS;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -94,11 +95,11 @@ pub fn run_episode(sim: &BipedSim, controller: &mut dyn Controller, seed: u64, o
         frame_every: options.frame_every.unwrap_or(0),
         ..Trajectory::default()
     };
-    let mut inputs = [0.0; INPUTS];
+    let mut inputs = [0.0; MAX_INPUTS];
     for step in 0..total_steps {
         if step % u64::from(config.control_every) == 0 {
-            observe(&episode, robot, &mut inputs);
-            let targets = controller.targets(&inputs, robot);
+            let n = observe(&episode, robot, step as f64 * t.dt, config, &mut inputs);
+            let targets = controller.targets(&inputs[..n], robot);
             episode.set_targets(&targets);
         }
         if push_probability > 0.0 && rng.random_bool(push_probability) {

@@ -112,15 +112,19 @@ pub fn walk(t: &Trajectory, c: &WalkConfig) -> f64 {
     c.base + c.checkpoint_weight * score / n as f64 + c.distance_weight * distance
 }
 
-/// Foot touchdowns ahead of the other foot, per leg (right, left).
+/// Alternating steps per leg (right, left): a touchdown ahead of the other foot counts
+/// only if the last counted step was the other leg's, so shuffling one foot forward
+/// again and again (a gait NEAT finds early) is one step, not many.
 pub fn steps_per_leg(t: &Trajectory) -> [u32; 2] {
     let mut steps = [0u32; 2];
     // The robot starts on both feet: the first landing is not a step.
     let mut was = [true, true];
+    let mut last: Option<usize> = None;
     for r in &t.records {
         for leg in 0..2 {
-            if r.contact[leg] && !was[leg] && r.foot_x[leg] > r.foot_x[1 - leg] {
+            if r.contact[leg] && !was[leg] && r.foot_x[leg] > r.foot_x[1 - leg] && last != Some(leg) {
                 steps[leg] += 1;
+                last = Some(leg);
             }
             was[leg] = r.contact[leg];
         }
@@ -137,17 +141,21 @@ pub fn upright_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
         .map_or(0.0, |r| r.torso_x - t.start_x)
 }
 
-/// Our walking objective (see `WalkDistanceConfig`): distance at the last upright moment,
-/// a bonus for alternating steps, a penalty for a tilted torso, and survival.
+/// Our walking objective (see `WalkDistanceConfig`): distance at the last upright moment
+/// (at most `stride_cap` per alternating step, plus one stride), a bonus for alternating
+/// steps, a penalty for a tilted torso, and survival.
 pub fn walk_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
     if t.records.is_empty() {
         return 0.0;
     }
     let steps = steps_per_leg(t);
     let alternating = steps[0].min(steps[1]).min(c.max_bonus_steps);
+    let distance = upright_distance(t, c);
+    let distance =
+        if c.stride_cap > 0.0 { distance.min(c.stride_cap * f64::from(steps[0] + steps[1] + 1)) } else { distance };
     let mean_pitch = t.records.iter().map(|r| r.pitch.abs()).sum::<f64>() / t.records.len() as f64;
     let survival = t.records.len() as f64 / t.total_steps.max(1) as f64;
-    upright_distance(t, c) + c.step_bonus * f64::from(alternating) - c.pitch_penalty * mean_pitch
+    c.distance_weight * distance + c.step_bonus * f64::from(alternating) - c.pitch_penalty * mean_pitch
         + c.survival_weight * survival
 }
 
@@ -245,6 +253,22 @@ mod tests {
         assert!(d > s + 3.0, "{d} vs {s}");
         let steps = steps_per_leg(&walking(0.5, 1.0));
         assert!(steps[0] >= 7 && steps[1] >= 7, "{steps:?}");
+    }
+
+    #[test]
+    fn shuffling_one_foot_is_one_step() {
+        // The right foot lifts and lands ahead 8 times while the left one slides behind.
+        let t = trajectory(960, 960, |i| {
+            let phase = i % 120;
+            StepRecord {
+                torso_x: i as f64 * 0.002,
+                torso_z: 1.05,
+                contact: [phase >= 30, true],
+                foot_x: [i as f64 * 0.002 + 0.1, i as f64 * 0.002 - 0.1],
+                ..StepRecord::default()
+            }
+        });
+        assert_eq!(steps_per_leg(&t), [1, 0]);
     }
 
     #[test]

@@ -5,7 +5,7 @@
 //! function, so an unknown task or a bad config is refused at submit, not at evaluation.
 
 use crate::task::{BipedTask, Objective};
-use neatwalk_shared::biped::BipedConfig;
+use neatwalk_shared::biped::{self, BipedConfig};
 use neatwalk_shared::double_pole::DoublePole;
 use neatwalk_shared::xor::Xor;
 use neatwalk_shared::{Activation, Task};
@@ -43,13 +43,15 @@ pub fn build_task(name: &str, config: &TaskConfig) -> Result<Box<dyn Task>, Stri
     }
 }
 
-/// Input and output counts of a task, without building it.
-pub fn task_shape(name: &str) -> Option<(u32, u32)> {
+/// Input and output counts of a task under its config, without building it.
+pub fn task_shape(name: &str, config: &TaskConfig) -> Option<(u32, u32)> {
     match name {
         "xor" => Some((3, 1)),
         "dpv" => Some((7, 1)),
         "dpnv" => Some((4, 1)),
-        n if Objective::from_task_name(n).is_some() => Some((15, 6)),
+        n if Objective::from_task_name(n).is_some() => {
+            Some((config.biped.as_ref().map_or(biped::BODY_INPUTS, BipedConfig::inputs) as u32, 6))
+        }
         _ => None,
     }
 }
@@ -74,9 +76,14 @@ mod tests {
         let c = TaskConfig { output_activation: Activation::TwoTanh, biped: None };
         for name in TASKS {
             let t = build_task(name, &c).unwrap();
-            let (i, o) = task_shape(name).unwrap();
+            let (i, o) = task_shape(name, &c).unwrap();
             assert_eq!((t.input_names().len() as u32, t.output_names().len() as u32), (i, o), "{name}");
         }
+        let clocked = BipedConfig { gait_clock_hz: 1.0, ..BipedConfig::default() };
+        let with_clock = TaskConfig { output_activation: Activation::TwoTanh, biped: Some(clocked) };
+        let t = build_task("biped-walk", &with_clock).unwrap();
+        assert_eq!(task_shape("biped-walk", &with_clock), Some((17, 6)));
+        assert_eq!(t.input_names().len(), 17);
         let e = build_task("juggle", &c).err().unwrap();
         assert!(e.contains("experiment.task") && e.contains("juggle"), "{e}");
     }

@@ -2,6 +2,7 @@
 //! following the torso, with time and distance written in the corner.
 
 use crate::episode::Trajectory;
+use crate::raster::Raster;
 use crate::robot::RobotModel;
 use crate::sim::LinkPose;
 use std::io::Write;
@@ -25,94 +26,6 @@ const PALETTE: [u8; 24] = [
     225, 225, 225, // 6 distance marks
     200, 40, 40, // 7 start line
 ];
-
-/// Draws one frame into an indexed-colour buffer.
-struct Canvas {
-    pixels: Vec<u8>,
-}
-
-impl Canvas {
-    fn new() -> Canvas {
-        Canvas { pixels: vec![0; WIDTH as usize * HEIGHT as usize] }
-    }
-
-    fn set(&mut self, x: i32, y: i32, c: u8) {
-        if x >= 0 && y >= 0 && x < i32::from(WIDTH) && y < i32::from(HEIGHT) {
-            self.pixels[y as usize * WIDTH as usize + x as usize] = c;
-        }
-    }
-
-    fn rect(&mut self, x0: i32, y0: i32, x1: i32, y1: i32, c: u8) {
-        for y in y0..y1 {
-            for x in x0..x1 {
-                self.set(x, y, c);
-            }
-        }
-    }
-
-    /// Fills a convex polygon (scanline over its edges).
-    fn polygon(&mut self, pts: &[(f32, f32)], c: u8) {
-        let ymin = pts.iter().map(|p| p.1).fold(f32::INFINITY, f32::min).floor().max(0.0) as i32;
-        let ymax = pts.iter().map(|p| p.1).fold(f32::NEG_INFINITY, f32::max).ceil().min(f32::from(HEIGHT)) as i32;
-        for y in ymin..ymax {
-            let yc = y as f32 + 0.5;
-            let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-            for i in 0..pts.len() {
-                let (a, b) = (pts[i], pts[(i + 1) % pts.len()]);
-                if (a.1 <= yc && b.1 > yc) || (b.1 <= yc && a.1 > yc) {
-                    let x = a.0 + (yc - a.1) / (b.1 - a.1) * (b.0 - a.0);
-                    lo = lo.min(x);
-                    hi = hi.max(x);
-                }
-            }
-            if lo <= hi {
-                for x in lo.round() as i32..hi.round() as i32 {
-                    self.set(x, y, c);
-                }
-            }
-        }
-    }
-
-    /// Writes text with the built-in 3x5 font, scaled by 2.
-    fn text(&mut self, x: i32, y: i32, s: &str, c: u8) {
-        let mut cx = x;
-        for ch in s.chars() {
-            let glyph = glyph(ch);
-            for (row, bits) in glyph.iter().enumerate() {
-                for col in 0..3 {
-                    if bits & (0b100 >> col) != 0 {
-                        self.rect(cx + col * 2, y + row as i32 * 2, cx + col * 2 + 2, y + row as i32 * 2 + 2, c);
-                    }
-                }
-            }
-            cx += 8;
-        }
-    }
-}
-
-/// A 3x5 glyph, one row per entry, high bit on the left.
-fn glyph(c: char) -> [u8; 5] {
-    match c {
-        '0' => [7, 5, 5, 5, 7],
-        '1' => [2, 6, 2, 2, 7],
-        '2' => [7, 1, 7, 4, 7],
-        '3' => [7, 1, 7, 1, 7],
-        '4' => [5, 5, 7, 1, 1],
-        '5' => [7, 4, 7, 1, 7],
-        '6' => [7, 4, 7, 5, 7],
-        '7' => [7, 1, 1, 1, 1],
-        '8' => [7, 5, 7, 5, 7],
-        '9' => [7, 5, 7, 1, 7],
-        '.' => [0, 0, 0, 0, 2],
-        '-' => [0, 0, 7, 0, 0],
-        '=' => [0, 7, 0, 7, 0],
-        't' => [2, 7, 2, 2, 3],
-        's' => [0, 3, 6, 1, 6],
-        'x' => [0, 5, 2, 5, 0],
-        'm' => [0, 7, 7, 5, 5],
-        _ => [0; 5],
-    }
-}
 
 /// World corners of a link's box, in the side view `(x, z)`.
 fn box_corners(pose: &LinkPose, half: [f64; 3], center: [f64; 3]) -> [(f32, f32); 4] {
@@ -148,7 +61,7 @@ pub fn write_gif(t: &Trajectory, robot: &RobotModel, out: impl Write) -> std::io
         _ => 2,
     });
     for (k, frame) in t.frames.iter().enumerate() {
-        let mut canvas = Canvas::new();
+        let mut canvas = Raster::new(u32::from(WIDTH), u32::from(HEIGHT));
         let cam = frame[0].x;
         let to_px = |(x, z): (f32, f32)| (f32::from(WIDTH) / 2.0 + (x - cam) * SCALE, GROUND_Y - z * SCALE);
         // Distance marks every 0.5 m, the start line in red.
@@ -166,7 +79,7 @@ pub fn write_gif(t: &Trajectory, robot: &RobotModel, out: impl Write) -> std::io
         }
         let time = k as f64 * f64::from(t.frame_every) * t.dt;
         let distance = f64::from(frame[0].x) - t.start_x;
-        canvas.text(8, 8, &format!("t={time:.1}s x={distance:.2}m"), 5);
+        canvas.text(8, 8, &format!("t={time:.1}s x={distance:.2}m"), 2, 5);
         let mut f = gif::Frame::from_indexed_pixels(WIDTH, HEIGHT, canvas.pixels, None);
         f.delay = delay;
         encoder.write_frame(&f).map_err(std::io::Error::other)?;

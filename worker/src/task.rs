@@ -9,6 +9,9 @@ use crate::sim::BipedSim;
 use neatwalk_shared::biped::{self, BipedConfig};
 use neatwalk_shared::{Evaluation, Network, Task};
 
+/// Largest mean |torso pitch| (rad, about 20 degrees) of a gait that counts as walking.
+pub const WALK_MAX_MEAN_PITCH: f64 = 0.35;
+
 /// Which fitness a biped episode is scored by.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Objective {
@@ -76,7 +79,8 @@ impl BipedTask {
 
     /// Runs one episode and returns its trajectory (replays record frames).
     pub fn episode(&self, network: &mut Network, seed: u64, options: EpisodeOptions) -> Trajectory {
-        run_episode(&self.sim, &mut NetworkController { network }, seed, options)
+        let mapping = self.sim.config().target_mapping;
+        run_episode(&self.sim, &mut NetworkController { network, mapping }, seed, options)
     }
 
     /// Scores a trajectory.
@@ -84,7 +88,13 @@ impl BipedTask {
         let c = self.sim.config();
         let mut metrics = fitness::metrics(t);
         let steps = fitness::steps_per_leg(t);
-        let walked = metrics["distance"] >= 2.0 && steps[0] >= 3 && steps[1] >= 3 && !t.fell;
+        // Issue 7's gait: 2 m forward, 3 alternating steps per leg, no fall, the torso
+        // within 20 degrees of upright on average.
+        let walked = metrics["distance"] >= 2.0
+            && steps[0] >= 3
+            && steps[1] >= 3
+            && !t.fell
+            && metrics["mean_abs_pitch"] <= WALK_MAX_MEAN_PITCH;
         let (fitness, solved) = match self.objective {
             Objective::Stand => {
                 let f = fitness::stand(t, &c.stand);
@@ -108,7 +118,7 @@ impl Task for BipedTask {
     }
 
     fn input_names(&self) -> Vec<String> {
-        biped::input_names()
+        biped::input_names(self.sim.config().gait_clock_hz > 0.0)
     }
 
     fn output_names(&self) -> Vec<String> {

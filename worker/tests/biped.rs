@@ -117,3 +117,41 @@ fn the_replay_is_a_valid_gif_with_one_frame_per_recorded_pose() {
     assert_eq!(frames, t.frames.len());
     assert!(torso_pixels > 100, "the torso is drawn: {torso_pixels} px");
 }
+
+/// Records what a controller is shown, and holds the pose.
+struct Recorder(Vec<Vec<f64>>);
+
+impl neatwalk_worker::controller::Controller for Recorder {
+    fn targets(&mut self, inputs: &[f64], _robot: &RobotModel) -> [f64; 6] {
+        self.0.push(inputs.to_vec());
+        [0.0; 6]
+    }
+}
+
+#[test]
+fn the_gait_clock_adds_two_inputs_and_the_standing_pose_reads_zero() {
+    let mut plain = Recorder(Vec::new());
+    run_episode(&sim(BipedConfig::default()), &mut plain, 1, EpisodeOptions::default());
+    assert!(plain.0.iter().all(|i| i.len() == 15));
+    // At the first step the robot is in its zero pose: every joint angle reads 0.
+    assert!(plain.0[0][3..9].iter().all(|a| *a == 0.0), "{:?}", &plain.0[0][3..9]);
+
+    let clocked = BipedConfig { gait_clock_hz: 1.5, ..BipedConfig::default() };
+    let mut r = Recorder(Vec::new());
+    run_episode(&sim(clocked), &mut r, 1, EpisodeOptions::default());
+    assert!(r.0.iter().all(|i| i.len() == 17));
+    for step in [0usize, 20, 333, 900] {
+        let phase = 2.0 * std::f64::consts::PI * 1.5 * step as f64 / 120.0;
+        assert!((r.0[step][15] - phase.sin()).abs() < 1e-12 && (r.0[step][16] - phase.cos()).abs() < 1e-12);
+    }
+    // The body inputs are the same with or without the clock.
+    assert_eq!(r.0[100][..15], plain.0[100][..]);
+}
+
+#[test]
+fn a_clocked_task_builds_17_input_networks() {
+    let clocked = BipedConfig { gait_clock_hz: 1.0, ..BipedConfig::default() };
+    let task = BipedTask::new(Objective::WalkDistance, clocked).unwrap();
+    assert_eq!(task.input_names().len(), 17);
+    assert_eq!(task.input_names()[16], "clock cos");
+}

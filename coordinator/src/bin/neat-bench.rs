@@ -1,4 +1,5 @@
-//! `neat-bench`: seeded NEAT runs on XOR / double pole, or the engine's own overhead.
+//! `neat-bench`: seeded NEAT runs on XOR / double pole, the engine's own overhead, or the
+//! speed of an exported C controller beside the Rust phenotype.
 //! Prints a table, then one JSON object as the last line.
 
 use anyhow::{Context, bail};
@@ -7,9 +8,12 @@ use neatwalk_coordinator::bench;
 use neatwalk_coordinator::neat::{NeatConfig, Preset};
 
 #[derive(Parser)]
-#[command(version, about = "NEAT benchmarks: xor, dpv, dpnv, or engine (overhead per generation)")]
+#[command(
+    version,
+    about = "NEAT benchmarks: xor, dpv, dpnv, engine (overhead per generation), export (ns per activation)"
+)]
 struct Args {
-    /// `xor`, `dpv`, `dpnv`, or `engine`.
+    /// `xor`, `dpv`, `dpnv`, `engine`, or `export`.
     task: String,
     /// Independent seeded runs.
     #[arg(long, default_value_t = 100)]
@@ -46,13 +50,18 @@ fn main() -> anyhow::Result<()> {
     }
     let config = NeatConfig::from_table(&table, "neat")?;
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if args.task == "export" {
+        // A typical evolved walker: 15 hidden nodes (issue 7's ceiling) on the 90 direct genes.
+        println!("{}", bench::export_speed(15, 10_000_000, 5)?);
+        return Ok(());
+    }
     if args.task == "engine" {
         let json = bench::engine_overhead(&config, args.seed);
         println!("{json}");
         return Ok(());
     }
     if bench::validation_task(&args.task, config.output_activation).is_none() {
-        bail!("unknown task {:?}: expected xor, dpv, dpnv or engine", args.task);
+        bail!("unknown task {:?}: expected xor, dpv, dpnv, engine or export", args.task);
     }
     let max = args.max_evaluations.unwrap_or(if args.task == "dpnv" { 400_000 } else { 100_000 });
     let outcomes = bench::run_many(&args.task, &config, args.runs, args.seed, max, threads);

@@ -1,0 +1,211 @@
+//! Parameter sweeps: an experiment file with a `[sweep]` table stands for a grid of
+//! experiments, every combination of the listed values times a number of seeds.
+//!
+//! ```toml
+//! [sweep]
+//! seeds = 5                                  # experiment.seed, seed + 1, ... (default 1)
+//! [sweep.values]
+//! "neat.max_offspring" = [5, 10, 15]         # a dotted key path into the file
+//! "task.walk_distance.step_bonus" = [0.1, 0.3]
+//! ```
+//!
+//! Each variant is the file without `[sweep]`, with its values set and its seed, named
+//! `key=value,...` (the last segment of each key, keys in alphabetical order); it is
+//! validated like any experiment,
+//! so a bad key or value is refused before anything runs.
+
+use crate::experiment::Experiment;
+use crate::neat::ConfigError;
+
+/// One experiment of a sweep.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Variant {
+    /// `max_offspring=5` (or `base` for a sweep without values).
+    pub setting: String,
+    pub seed: u64,
+    /// The experiment file of this variant.
+    pub source: String,
+}
+
+impl Variant {
+    /// Where its results go under a sweep's output folder: `setting/seed-N`.
+    pub fn dir(&self) -> std::path::PathBuf {
+        std::path::Path::new(&self.setting).join(format!("seed-{}", self.seed))
+    }
+}
+
+/// Sets `sweep.seeds` of a file (adding `[sweep]` if it has none).
+pub fn with_seeds(source: &str, seeds: u32) -> Result<String, ConfigError> {
+    let mut table: toml::Table = source
+        .parse()
+        .map_err(|e: toml::de::Error| ConfigError::new("(file)", format!("not valid TOML: {}", e.message())))?;
+    set_path(&mut table, "sweep.seeds", toml::Value::Integer(i64::from(seeds)))?;
+    Ok(toml::to_string(&table).expect("a TOML table serialises"))
+}
+
+/// Adds `key = [v1, v2, ...]` to `sweep.values`, from `key=v1,v2,...` (TOML values).
+pub fn with_values(source: &str, spec: &str) -> Result<String, ConfigError> {
+    let (key, list) = spec
+        .split_once('=')
+        .ok_or_else(|| ConfigError::new("--values", format!("expected key=v1,v2,..., got {spec:?}")))?;
+    let parsed: toml::Table = format!("v = [{list}]").parse().map_err(|e: toml::de::Error| {
+        ConfigError::new("--values", format!("{list:?} is not a list of TOML values: {}", e.message()))
+    })?;
+    let mut table: toml::Table = source
+        .parse()
+        .map_err(|e: toml::de::Error| ConfigError::new("(file)", format!("not valid TOML: {}", e.message())))?;
+    let sweep = table.entry("sweep").or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    let sweep = sweep.as_table_mut().ok_or_else(|| ConfigError::new("sweep", "must be a table"))?;
+    let values = sweep.entry("values").or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    let values = values.as_table_mut().ok_or_else(|| ConfigError::new("sweep.values", "must be a table"))?;
+    values.insert(key.trim().to_string(), parsed["v"].clone());
+    Ok(toml::to_string(&table).expect("a TOML table serialises"))
+}
+
+fn set_path(table: &mut toml::Table, path: &str, value: toml::Value) -> Result<(), ConfigError> {
+    let key = format!("sweep.values.\"{path}\"");
+    let parts: Vec<&str> = path.split('.').collect();
+    let (last, parents) = parts.split_last().expect("split gives one part");
+    let mut t = table;
+    for p in parents {
+        let entry = t.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        t = entry.as_table_mut().ok_or_else(|| ConfigError::new(key.clone(), format!("{p} is not a table")))?;
+    }
+    t.insert(last.to_string(), value);
+    Ok(())
+}
+
+/// The variants of a sweep file, in order: settings over the keys in alphabetical order
+/// (the first varies slowest), seeds innermost.
+pub fn expand(source: &str) -> Result<Vec<Variant>, ConfigError> {
+    let mut table: toml::Table = source
+        .parse()
+        .map_err(|e: toml::de::Error| ConfigError::new("(file)", format!("not valid TOML: {}", e.message())))?;
+    let sweep = match table.remove("sweep") {
+        Some(toml::Value::Table(t)) => t,
+        Some(_) => return Err(ConfigError::new("sweep", "must be a table")),
+        None => return Err(ConfigError::new("sweep", "missing: a sweep file has a [sweep] table")),
+    };
+    let mut seeds = 1;
+    let mut grid: Vec<(String, Vec<toml::Value>)> = Vec::new();
+    for (k, v) in &sweep {
+        match (k.as_str(), v) {
+            ("seeds", toml::Value::Integer(n)) if (1..=1000).contains(n) => seeds = *n as u64,
+            ("seeds", other) => {
+                return Err(ConfigError::new("sweep.seeds", format!("must be in [1, 1000], got {other}")));
+            }
+            ("values", toml::Value::Table(values)) => {
+                for (path, list) in values {
+                    let key = format!("sweep.values.\"{path}\"");
+                    match list {
+                        toml::Value::Array(a) if !a.is_empty() => grid.push((path.clone(), a.clone())),
+                        _ => return Err(ConfigError::new(key, "must be a non-empty list of values")),
+                    }
+                    if path.starts_with("sweep") || path == "experiment.seed" {
+                        return Err(ConfigError::new(key, "cannot be swept (use sweep.seeds for seeds)"));
+                    }
+                }
+            }
+            ("values", _) => return Err(ConfigError::new("sweep.values", "must be a table of key = [values]")),
+            (other, _) => {
+                return Err(ConfigError::new(format!("sweep.{other}"), "unknown key; expected seeds, values"));
+            }
+        }
+    }
+    let base_seed = table
+        .get("experiment")
+        .and_then(|e| e.get("seed"))
+        .and_then(toml::Value::as_integer)
+        .ok_or_else(|| ConfigError::new("experiment.seed", "missing required key"))? as u64;
+    let combinations: usize = grid.iter().map(|(_, v)| v.len()).product();
+    if combinations * seeds as usize > 10_000 {
+        return Err(ConfigError::new(
+            "sweep",
+            format!("{} experiments is too many (at most 10,000)", combinations * seeds as usize),
+        ));
+    }
+    let mut variants = Vec::new();
+    for c in 0..combinations {
+        let mut t = table.clone();
+        let mut names = Vec::new();
+        let mut rest = c;
+        let mut picks = vec![0; grid.len()];
+        for (i, (_, values)) in grid.iter().enumerate().rev() {
+            picks[i] = rest % values.len();
+            rest /= values.len();
+        }
+        for ((path, values), &pick) in grid.iter().zip(&picks) {
+            set_path(&mut t, path, values[pick].clone())?;
+            let short = path.rsplit('.').next().unwrap_or(path);
+            names.push(format!("{short}={}", values[pick]).replace('"', ""));
+        }
+        let setting = if names.is_empty() { "base".to_string() } else { names.join(",") };
+        for k in 0..seeds {
+            let mut v = t.clone();
+            set_path(&mut v, "experiment.seed", toml::Value::Integer((base_seed + k) as i64))?;
+            if let Some(toml::Value::Table(e)) = v.get_mut("experiment") {
+                let name = e.get("name").and_then(toml::Value::as_str).unwrap_or("sweep").to_string();
+                e.insert("name".into(), toml::Value::String(format!("{name} {setting} seed {}", base_seed + k)));
+            }
+            let source = toml::to_string(&v).expect("a TOML table serialises");
+            Experiment::parse(&source)
+                .map_err(|e| ConfigError::new(e.key.clone(), format!("{} (in variant {setting})", e.problem)))?;
+            variants.push(Variant { setting: setting.clone(), seed: base_seed + k, source });
+        }
+    }
+    Ok(variants)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const BASE: &str = "[experiment]\nname = \"s\"\ntask = \"xor\"\nseed = 10\n[budget]\ngenerations = 3\n[neat]\npreset = \"reference\"\n";
+
+    #[test]
+    fn a_grid_times_seeds_in_order() {
+        let file = format!(
+            "{BASE}[sweep]\nseeds = 2\n[sweep.values]\n\"neat.max_offspring\" = [5, 10]\n\"neat.max_mutations\" = [1, 2, 3]\n"
+        );
+        let v = expand(&file).unwrap();
+        assert_eq!(v.len(), 2 * 3 * 2);
+        // Keys in alphabetical order, the first varying slowest.
+        assert_eq!(v[0].setting, "max_mutations=1,max_offspring=5");
+        assert_eq!((v[0].seed, v[1].seed), (10, 11));
+        assert_eq!(v[2].setting, "max_mutations=1,max_offspring=10");
+        assert_eq!(v[11].setting, "max_mutations=3,max_offspring=10");
+        let e = Experiment::parse(&v[11].source).unwrap();
+        assert_eq!((e.neat.max_offspring, e.neat.max_mutations, e.experiment.seed), (10, 3, 11));
+        assert_eq!(v[11].dir(), std::path::Path::new("max_mutations=3,max_offspring=10/seed-11"));
+        // Variants are plain experiment files: no [sweep] left.
+        assert!(!v[0].source.contains("sweep"));
+    }
+
+    #[test]
+    fn bad_sweeps_name_their_key() {
+        let bad = |extra: &str| expand(&format!("{BASE}{extra}")).unwrap_err().key;
+        assert_eq!(bad("[sweep]\nseeds = 0\n"), "sweep.seeds");
+        assert_eq!(bad("[sweep]\ncolour = 1\n"), "sweep.colour");
+        assert_eq!(bad("[sweep.values]\n\"neat.max_offspring\" = []\n"), "sweep.values.\"neat.max_offspring\"");
+        assert_eq!(bad("[sweep.values]\n\"experiment.seed\" = [1, 2]\n"), "sweep.values.\"experiment.seed\"");
+        // A value the config refuses is refused with the config's own key.
+        assert_eq!(bad("[sweep.values]\n\"neat.max_offspring\" = [5, -1]\n"), "neat.max_offspring");
+        assert_eq!(expand(BASE).unwrap_err().key, "sweep");
+        // --values adds a key to the grid from the command line.
+        let v = expand(&with_values(&with_seeds(BASE, 2).unwrap(), "neat.max_offspring=5, 15").unwrap()).unwrap();
+        assert_eq!(
+            v.iter().map(|v| v.setting.as_str()).collect::<Vec<_>>(),
+            ["max_offspring=5", "max_offspring=5", "max_offspring=15", "max_offspring=15"]
+        );
+        assert_eq!(with_values(BASE, "neat.max_offspring").unwrap_err().key, "--values");
+        assert_eq!(with_values(BASE, "neat.max_offspring=[").unwrap_err().key, "--values");
+        // --seeds turns any experiment file into a sweep over seeds.
+        let seeds = expand(&with_seeds(BASE, 3).unwrap()).unwrap();
+        assert_eq!(
+            seeds.iter().map(|v| (v.setting.as_str(), v.seed)).collect::<Vec<_>>(),
+            [("base", 10), ("base", 11), ("base", 12)]
+        );
+        // And a sweep file is not an experiment.
+        assert_eq!(Experiment::parse(&format!("{BASE}[sweep]\nseeds = 2\n")).unwrap_err().key, "sweep");
+    }
+}
