@@ -96,7 +96,8 @@ struct InitialPopulationSection {
 const TABLES: [&str; 6] = ["experiment", "budget", "neat", "task", "evaluation", "initial_population"];
 
 /// Sets `[initial_population] genomes_json` of an experiment file to the genomes of a
-/// `population-final.json`, keeping the rest of the file as written.
+/// `population-final.json`, keeping every other key (comments and layout are not kept:
+/// the file is written anew).
 pub fn with_initial_population(source: &str, population_json: &str) -> Result<String, ConfigError> {
     let mut table: toml::Table = source
         .parse()

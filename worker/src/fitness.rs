@@ -272,6 +272,23 @@ mod tests {
     }
 
     #[test]
+    fn sliding_without_steps_earns_one_stride() {
+        // Both feet on the ground the whole time while the torso moves 2 m.
+        let t = trajectory(960, 960, |i| StepRecord {
+            torso_x: i as f64 * 2.0 / 960.0,
+            torso_z: 1.05,
+            contact: [true, true],
+            ..StepRecord::default()
+        });
+        let c = WalkDistanceConfig::default();
+        let uncapped = WalkDistanceConfig { stride_cap: 0.0, ..c.clone() };
+        let d = upright_distance(&t, &c);
+        assert!(d > 1.9);
+        let lost = walk_distance(&t, &uncapped) - walk_distance(&t, &c);
+        assert!((lost - c.distance_weight * (d - c.stride_cap)).abs() < 1e-9, "{lost}");
+    }
+
+    #[test]
     fn diving_forward_earns_nothing_in_walk_distance() {
         // Upright and still for 100 steps, then pitching forward while the torso flies 1 m.
         let t = trajectory(200, 960, |i| {
