@@ -295,7 +295,9 @@ pub async fn run_embedded(
 
 /// Several experiments on one embedded cluster, all submitted at once so the workers
 /// never wait between them; each `(source, out)` gets its results folder. The store is
-/// `data` (emptied first). Fails if any experiment does not finish.
+/// `data` (emptied first). Callers validate the sources first (`run` parses its file,
+/// `sweep::expand` every variant), so a bad one fails before the store is touched; the
+/// coordinator refuses it again at submit. Fails if any experiment does not finish.
 pub async fn run_embedded_many(
     runs: &[(String, PathBuf)],
     data: &Path,
@@ -303,9 +305,6 @@ pub async fn run_embedded_many(
     threads: Option<usize>,
     gif_generations: Option<&[u64]>,
 ) -> anyhow::Result<Vec<serde_json::Value>> {
-    for (source, out) in runs {
-        crate::experiment::Experiment::parse(source).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
-    }
     if data.exists() {
         std::fs::remove_dir_all(data)?;
     }

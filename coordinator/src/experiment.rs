@@ -95,13 +95,16 @@ struct InitialPopulationSection {
 /// The tables an experiment file may have.
 const TABLES: [&str; 6] = ["experiment", "budget", "neat", "task", "evaluation", "initial_population"];
 
+/// An experiment (or sweep) file as a TOML table; a syntax error is an error of `(file)`.
+pub fn parse_table(text: &str) -> Result<toml::Table, ConfigError> {
+    text.parse().map_err(|e: toml::de::Error| ConfigError::new("(file)", format!("not valid TOML: {}", e.message())))
+}
+
 /// Sets `[initial_population] genomes_json` of an experiment file to the genomes of a
 /// `population-final.json`, keeping every other key (comments and layout are not kept:
 /// the file is written anew).
 pub fn with_initial_population(source: &str, population_json: &str) -> Result<String, ConfigError> {
-    let mut table: toml::Table = source
-        .parse()
-        .map_err(|e: toml::de::Error| ConfigError::new("(file)", format!("not valid TOML: {}", e.message())))?;
+    let mut table = parse_table(source)?;
     let genomes: Vec<neatwalk_shared::Genome> = serde_json::from_str(population_json).map_err(|e| {
         ConfigError::new("initial_population.genomes_json", format!("not a JSON array of genomes: {e}"))
     })?;
@@ -129,9 +132,7 @@ impl Experiment {
         if text.trim().is_empty() {
             return Err(ConfigError::new("experiment", "the experiment file is empty"));
         }
-        let table: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| ConfigError::new("(file)", format!("not valid TOML: {}", e.message())))?;
+        let table = parse_table(text)?;
         for key in table.keys() {
             if key == "sweep" {
                 return Err(ConfigError::new("sweep", "a sweep file is run by `coordinator sweep`, not submitted"));

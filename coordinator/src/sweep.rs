@@ -14,7 +14,7 @@
 //! validated like any experiment,
 //! so a bad key or value is refused before anything runs.
 
-use crate::experiment::Experiment;
+use crate::experiment::{Experiment, parse_table};
 use crate::neat::ConfigError;
 
 /// One experiment of a sweep.
@@ -36,9 +36,7 @@ impl Variant {
 
 /// Sets `sweep.seeds` of a file (adding `[sweep]` if it has none).
 pub fn with_seeds(source: &str, seeds: u32) -> Result<String, ConfigError> {
-    let mut table: toml::Table = source
-        .parse()
-        .map_err(|e: toml::de::Error| ConfigError::new("(file)", format!("not valid TOML: {}", e.message())))?;
+    let mut table = parse_table(source)?;
     set_path(&mut table, "sweep.seeds", toml::Value::Integer(i64::from(seeds)))?;
     Ok(toml::to_string(&table).expect("a TOML table serialises"))
 }
@@ -51,9 +49,7 @@ pub fn with_values(source: &str, spec: &str) -> Result<String, ConfigError> {
     let parsed: toml::Table = format!("v = [{list}]").parse().map_err(|e: toml::de::Error| {
         ConfigError::new("--values", format!("{list:?} is not a list of TOML values: {}", e.message()))
     })?;
-    let mut table: toml::Table = source
-        .parse()
-        .map_err(|e: toml::de::Error| ConfigError::new("(file)", format!("not valid TOML: {}", e.message())))?;
+    let mut table = parse_table(source)?;
     let sweep = table.entry("sweep").or_insert_with(|| toml::Value::Table(toml::Table::new()));
     let sweep = sweep.as_table_mut().ok_or_else(|| ConfigError::new("sweep", "must be a table"))?;
     let values = sweep.entry("values").or_insert_with(|| toml::Value::Table(toml::Table::new()));
@@ -78,9 +74,7 @@ fn set_path(table: &mut toml::Table, path: &str, value: toml::Value) -> Result<(
 /// The variants of a sweep file, in order: settings over the keys in alphabetical order
 /// (the first varies slowest), seeds innermost.
 pub fn expand(source: &str) -> Result<Vec<Variant>, ConfigError> {
-    let mut table: toml::Table = source
-        .parse()
-        .map_err(|e: toml::de::Error| ConfigError::new("(file)", format!("not valid TOML: {}", e.message())))?;
+    let mut table = parse_table(source)?;
     let sweep = match table.remove("sweep") {
         Some(toml::Value::Table(t)) => t,
         Some(_) => return Err(ConfigError::new("sweep", "must be a table")),
