@@ -116,7 +116,9 @@ log "submitted xor ($XOR_ID) and stand-short ($STAND_ID)"
 # 5. Kill one worker while the standing run is between generations 1 and 8.
 read -r state done_ < <(wait_for "$STAND_ID" 1)
 [ "$state" = EXPERIMENT_STATE_RUNNING ] || fail "stand-short ended ($state) before a worker could be killed"
-VICTIM=$(compose ps -q worker | head -1)
+# `sed -n 1p` reads all its input: `head -1` could close the pipe early, and under
+# pipefail the writer's SIGPIPE would end the test (exit 141).
+VICTIM=$(compose ps -q worker | sed -n 1p)
 docker kill "$VICTIM" >/dev/null
 log "killed worker container ${VICTIM:0:12} at generation $done_ of 8"
 
@@ -149,7 +151,7 @@ for pair in "xor:$XOR_ID:assets/experiments/xor.toml" "stand-short:$STAND_ID:$WO
     outcome "$WORK/served-$name" >"$WORK/served-$name.txt"
     outcome "$WORK/embedded-$name" >"$WORK/embedded-$name.txt"
     if ! cmp -s "$WORK/served-$name.txt" "$WORK/embedded-$name.txt"; then
-        diff "$WORK/served-$name.txt" "$WORK/embedded-$name.txt" | head -10
+        diff "$WORK/served-$name.txt" "$WORK/embedded-$name.txt" | sed -n 1,10p
         fail "$name: the cluster's results differ from the embedded run"
     fi
     log "$name: $((($(wc -l <"$WORK/served-$name.txt") - 1) / 2)) generations identical to the embedded run (stats and best genomes)"
