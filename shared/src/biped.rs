@@ -17,11 +17,13 @@
 //! physical units scaled by fixed constants make a controller independent of the step.
 //!
 //! ## Outputs (6)
-//! One target angle per joint, in the order above: the output is clipped to [-1, 1] and
-//! mapped onto that joint's own range by `[task] target_mapping` (`TargetMapping`): by
-//! default 0 is the standing pose (see docs/DECISIONS.md); the reference mapped the knees
-//! onto the ankles' range.
+//! One target angle per joint, in the order above: the output is read on [-1, 1]
+//! ([`signed_output`]: a sigmoid's (0, 1) is stretched, a signed activation is clipped),
+//! scaled by `[task] output_scale` and mapped onto that joint's own range by
+//! `[task] target_mapping` (`TargetMapping`): by default 0 is the standing pose (see
+//! docs/DECISIONS.md); the reference mapped the knees onto the ankles' range.
 
+use crate::activation::Activation;
 use serde::{Deserialize, Serialize};
 
 /// The six actuated joints, in input and output order.
@@ -77,6 +79,11 @@ pub struct BipedConfig {
     pub friction: f64,
     /// How an output in [-1, 1] becomes a joint target.
     pub target_mapping: TargetMapping,
+    /// The share of each joint's range, on either side of the standing pose, that the
+    /// outputs reach: an output `o` in [-1, 1] asks for `target_mapping(output_scale * o)`.
+    /// 1: the whole range. Lower values keep saturated (bang-bang) outputs, which steep
+    /// sigmoids produce early in a run, from folding the robot up (docs/DECISIONS.md).
+    pub output_scale: f64,
     /// Frequency (Hz) of the gait clock inputs `sin, cos(2 pi f t)`; 0: no clock, 15 inputs.
     /// Without a bias or a clock a feed-forward controller can only walk by reflexes: the
     /// clock gives it a rhythm to shape (docs/DECISIONS.md).
@@ -89,6 +96,16 @@ pub struct BipedConfig {
     pub walk_distance: WalkDistanceConfig,
     /// Seeded perturbations for robustness runs (off by default).
     pub perturbation: PerturbationConfig,
+}
+
+/// An output node's value read on [-1, 1], before the [`TargetMapping`]: an activation
+/// with range (0, 1) (the sigmoids) is stretched to `2y - 1`, so zero input reads 0 and
+/// both halves of every joint's range are reachable; a signed activation passes as it is
+/// and is clipped by the mapping (the reference's `two_tanh` saturates at +-1 that way).
+/// Read raw, a sigmoid could only ask for targets on one side of the standing pose: no
+/// knee flexion at all, since the knees' range is `[-1.57, 0.2]`.
+pub fn signed_output(value: f64, activation: Activation) -> f64 {
+    if activation.range() == Some((0.0, 1.0)) { 2.0 * value - 1.0 } else { value }
 }
 
 /// How a network output, clipped to [-1, 1], becomes a joint's target angle.
@@ -221,6 +238,7 @@ impl Default for BipedConfig {
             kd: 60.0,
             friction: 10.0,
             target_mapping: TargetMapping::default(),
+            output_scale: 1.0,
             gait_clock_hz: 0.0,
             stand: StandConfig::default(),
             walk: WalkConfig::default(),
@@ -327,6 +345,7 @@ impl BipedConfig {
             e.solver_iterations.to_string(),
         )?;
         check((1..=100).contains(&e.control_every), "control_every", "in [1, 100]", e.control_every.to_string())?;
+        check(e.output_scale > 0.0 && e.output_scale <= 1.0, "output_scale", "in (0, 1]", e.output_scale.to_string())?;
         check((0.0..3.0).contains(&e.fall_height), "fall_height", "in [0, 3)", e.fall_height.to_string())?;
         check(
             e.start_height > 0.5 && e.start_height <= 3.0,
@@ -401,6 +420,25 @@ mod tests {
         let e = c.validate("task").unwrap_err();
         assert_eq!(e.key, "task.physics_hz");
         assert!(e.problem.contains("[30, 2000]"));
+        for bad in [0.0, 1.5, f64::NAN] {
+            let e = BipedConfig { output_scale: bad, ..BipedConfig::default() }.validate("task").unwrap_err();
+            assert_eq!(e.key, "task.output_scale");
+            assert!(e.problem.contains("(0, 1]"), "{}", e.problem);
+        }
+    }
+
+    #[test]
+    fn sigmoid_outputs_reach_both_sides_of_the_standing_pose() {
+        let (lo, hi) = (-1.57, 0.2);
+        let sigmoid = Activation::SteepSigmoid;
+        let knee = |x: f64| TargetMapping::ZeroCentred.target(signed_output(sigmoid.apply(x), sigmoid), lo, hi);
+        assert_eq!(knee(0.0), 0.0);
+        assert!(knee(-3.0) < -1.5, "a saturated low sigmoid bends the knee fully: {}", knee(-3.0));
+        assert!((knee(3.0) - hi).abs() < 1e-3);
+        // Signed activations are read as they are; the mapping clips them.
+        assert_eq!(signed_output(1.7, Activation::TwoTanh), 1.7);
+        assert_eq!(signed_output(-0.4, Activation::Tanh), -0.4);
+        assert_eq!(TargetMapping::ZeroCentred.target(signed_output(-1.9, Activation::TwoTanh), lo, hi), lo);
     }
 
     #[test]

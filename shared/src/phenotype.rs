@@ -128,6 +128,11 @@ impl Network {
         &self.output_slots
     }
 
+    /// Activation of output `i` (every output is a computed node, connected or not).
+    pub fn output_activation(&self, i: usize) -> Activation {
+        self.nodes[self.output_slots[i] as usize - self.num_inputs].activation
+    }
+
     /// Computes the outputs from the inputs. Panics if a slice has the wrong length
     /// (a programming error: tasks know their sizes).
     #[inline]
@@ -176,6 +181,7 @@ mod tests {
         net.activate(&[0.0, 4.0], &mut out);
         // hidden = relu(0.5 - 4) = 0; out = 1.0
         assert_eq!(out[0], 1.0);
+        assert_eq!(net.output_activation(0), Activation::Identity);
     }
 
     #[test]

@@ -107,12 +107,7 @@ pub fn run(config: &BipedConfig, random_episodes: usize) -> serde_json::Value {
     let mut net_ms = Vec::new();
     for i in 0..9 {
         let s = Instant::now();
-        let t = run_episode(
-            &sim,
-            &mut NetworkController { network: &mut net, mapping: sim.config().target_mapping },
-            i,
-            EpisodeOptions::default(),
-        );
+        let t = run_episode(&sim, &mut NetworkController::new(&mut net, sim.config()), i, EpisodeOptions::default());
         net_ms.push(s.elapsed().as_secs_f64() * 1e3);
         net_steps += t.records.len();
     }

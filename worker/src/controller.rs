@@ -6,7 +6,7 @@
 use crate::robot::RobotModel;
 use crate::sim::Episode;
 use neatwalk_shared::Network;
-use neatwalk_shared::biped::{BODY_INPUTS, BipedConfig, MAX_INPUTS, TargetMapping};
+use neatwalk_shared::biped::{BODY_INPUTS, BipedConfig, MAX_INPUTS, TargetMapping, signed_output};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -43,7 +43,7 @@ pub fn observe(
     }
 }
 
-/// Maps 6 raw outputs onto joint targets, each onto its joint's own range.
+/// Maps 6 outputs, read on [-1, 1], onto joint targets, each onto its joint's own range.
 pub fn targets_from_outputs(outputs: &[f64; OUTPUTS], robot: &RobotModel, mapping: TargetMapping) -> [f64; OUTPUTS] {
     std::array::from_fn(|i| {
         let j = &robot.joints[i];
@@ -56,16 +56,28 @@ pub trait Controller {
     fn targets(&mut self, inputs: &[f64], robot: &RobotModel) -> [f64; OUTPUTS];
 }
 
-/// An evolved network.
+/// An evolved network; its outputs are read by [`signed_output`], clipped to [-1, 1] and
+/// scaled by `[task] output_scale` before the mapping.
 pub struct NetworkController<'a> {
-    pub network: &'a mut Network,
-    pub mapping: TargetMapping,
+    network: &'a mut Network,
+    mapping: TargetMapping,
+    scale: f64,
+}
+
+impl<'a> NetworkController<'a> {
+    pub fn new(network: &'a mut Network, config: &BipedConfig) -> NetworkController<'a> {
+        NetworkController { network, mapping: config.target_mapping, scale: config.output_scale }
+    }
 }
 
 impl Controller for NetworkController<'_> {
     fn targets(&mut self, inputs: &[f64], robot: &RobotModel) -> [f64; OUTPUTS] {
         let mut out = [0.0; OUTPUTS];
         self.network.activate(inputs, &mut out);
+        for (i, o) in out.iter_mut().enumerate() {
+            // NaN survives the clamp; the mapping reads it as 0.
+            *o = self.scale * signed_output(*o, self.network.output_activation(i)).clamp(-1.0, 1.0);
+        }
         targets_from_outputs(&out, robot, self.mapping)
     }
 }
@@ -108,5 +120,39 @@ impl Controller for RandomController {
         }
         self.calls += 1;
         self.current
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use neatwalk_shared::{Activation, Genome};
+
+    /// Targets of a connection-free network whose outputs sit at `bias` through `activation`.
+    fn saturated(activation: Activation, bias: f64, output_scale: f64) -> [f64; OUTPUTS] {
+        let mut genome = Genome::empty(1, OUTPUTS as u32, activation);
+        for node in &mut genome.nodes[1..] {
+            node.bias = bias;
+        }
+        let mut net = Network::compile(&genome).unwrap();
+        let config = BipedConfig { output_scale, ..BipedConfig::default() };
+        NetworkController::new(&mut net, &config).targets(&[0.0], &RobotModel::builtin())
+    }
+
+    #[test]
+    fn sigmoid_outputs_bend_the_knees_and_the_scale_bounds_every_target() {
+        let robot = RobotModel::builtin();
+        let (lower, upper): (Vec<f64>, Vec<f64>) = robot.joints.iter().map(|j| (j.lower, j.upper)).unzip();
+        assert_eq!(saturated(Activation::SteepSigmoid, 0.0, 1.0), [0.0; OUTPUTS], "zero input: the standing pose");
+        for scale in [1.0, 0.25] {
+            let low = saturated(Activation::SteepSigmoid, -10.0, scale);
+            let high = saturated(Activation::TwoTanh, 10.0, scale);
+            for i in 0..OUTPUTS {
+                assert!((low[i] - scale * lower[i]).abs() < 1e-6, "joint {i} at scale {scale}: {}", low[i]);
+                assert!((high[i] - scale * upper[i]).abs() < 1e-6, "joint {i} at scale {scale}: {}", high[i]);
+            }
+        }
+        // A knee (range [-1.57, 0.2]) bends fully on a low sigmoid: once it could not.
+        assert!(saturated(Activation::SteepSigmoid, -10.0, 1.0)[1] < -1.5);
     }
 }

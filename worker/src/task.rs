@@ -79,8 +79,7 @@ impl BipedTask {
 
     /// Runs one episode and returns its trajectory (replays record frames).
     pub fn episode(&self, network: &mut Network, seed: u64, options: EpisodeOptions) -> Trajectory {
-        let mapping = self.sim.config().target_mapping;
-        run_episode(&self.sim, &mut NetworkController { network, mapping }, seed, options)
+        run_episode(&self.sim, &mut NetworkController::new(network, self.sim.config()), seed, options)
     }
 
     /// Scores a trajectory.
