@@ -147,28 +147,6 @@ enum Command {
     },
 }
 
-/// Per variant its best fitness, then per setting the median and range over seeds.
-fn print_sweep_table(variants: &[neatwalk_coordinator::sweep::Variant], summaries: &[serde_json::Value]) {
-    let best = |s: &serde_json::Value| s["best_fitness"].as_f64().unwrap_or(f64::NAN);
-    println!("{:<40} {:>6} {:>12} {:>10}", "setting", "seed", "best", "best gen");
-    for (v, s) in variants.iter().zip(summaries) {
-        println!("{:<40} {:>6} {:>12.4} {:>10}", v.setting, v.seed, best(s), s["best_generation"]);
-    }
-    println!("\n{:<40} {:>6} {:>12} {:>12} {:>12}", "setting", "runs", "median best", "min", "max");
-    let mut settings: Vec<&str> = variants.iter().map(|v| v.setting.as_str()).collect();
-    settings.dedup();
-    for setting in settings {
-        let values: Vec<f64> =
-            variants.iter().zip(summaries).filter(|(v, _)| v.setting == setting).map(|(_, s)| best(s)).collect();
-        let (lo, hi) = values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
-        println!(
-            "{setting:<40} {:>6} {:>12.4} {lo:>12.4} {hi:>12.4}",
-            values.len(),
-            neatwalk_coordinator::bench::median(&values)
-        );
-    }
-}
-
 async fn shutdown_signal() {
     let ctrl_c = tokio::signal::ctrl_c();
     #[cfg(unix)]
@@ -252,7 +230,7 @@ async fn main() -> anyhow::Result<()> {
                     variants.iter().map(|v| (v.source.clone(), out.join(v.dir()))).collect();
                 // No gait GIFs: a sweep is read from its curves (`coordinator compare`).
                 let summaries = run_embedded_many(&runs, &out.join("store"), workers, threads, Some(&[])).await?;
-                print_sweep_table(&variants, &summaries);
+                print!("{}", neatwalk_coordinator::sweep::summary_table(&variants, &summaries));
                 eprintln!("results in {}/<setting>/seed-N", out.display());
             }
         }

@@ -28,9 +28,9 @@ fn escape(s: &str) -> String {
 /// A line chart of `series` against generation, with axes, ticks and a legend (in the
 /// same order and colours as the curves).
 pub fn line_chart(title: &str, y_label: &str, series: &[Series]) -> String {
-    let (n, lo, hi) = chart_range(series);
-    let x = |i: usize| LEFT + (W - LEFT - RIGHT) * if n > 1 { i as f64 / (n - 1) as f64 } else { 0.5 };
-    let y = |v: f64| TOP + (H - TOP - BOTTOM) * (1.0 - (v - lo) / (hi - lo));
+    let scale = ChartScale::of(series);
+    let (n, lo, hi) = (scale.n, scale.lo, scale.hi);
+    let (x, y) = (|i| scale.x(i), |v| scale.y(v));
     let mut svg = String::new();
     let _ = write!(
         svg,
@@ -105,18 +105,38 @@ pub fn line_chart(title: &str, y_label: &str, series: &[Series]) -> String {
     svg
 }
 
-/// Generations and value range a line chart spans (a flat or empty chart gets a unit range).
-fn chart_range(series: &[Series]) -> (usize, f64, f64) {
-    let n = series.iter().map(|s| s.values.len()).max().unwrap_or(0).max(1);
-    let finite = series.iter().flat_map(|s| s.values.iter().copied()).filter(|v| v.is_finite());
-    let (mut lo, mut hi) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
-    if !lo.is_finite() {
-        (lo, hi) = (0.0, 1.0);
+/// The generations and value range a line chart spans, and where they land on the
+/// canvas: one scale for the SVG and the PNG, so both draw the same chart.
+struct ChartScale {
+    n: usize,
+    lo: f64,
+    hi: f64,
+}
+
+impl ChartScale {
+    /// The span of `series` (a flat or empty chart gets a unit range).
+    fn of(series: &[Series]) -> ChartScale {
+        let n = series.iter().map(|s| s.values.len()).max().unwrap_or(0).max(1);
+        let finite = series.iter().flat_map(|s| s.values.iter().copied()).filter(|v| v.is_finite());
+        let (mut lo, mut hi) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+        if !lo.is_finite() {
+            (lo, hi) = (0.0, 1.0);
+        }
+        if hi - lo < 1e-12 {
+            hi = lo + 1.0;
+        }
+        ChartScale { n, lo, hi }
     }
-    if hi - lo < 1e-12 {
-        hi = lo + 1.0;
+
+    /// Canvas x of generation `i`.
+    fn x(&self, i: usize) -> f64 {
+        LEFT + (W - LEFT - RIGHT) * if self.n > 1 { i as f64 / (self.n - 1) as f64 } else { 0.5 }
     }
-    (n, lo, hi)
+
+    /// Canvas y of value `v`.
+    fn y(&self, v: f64) -> f64 {
+        TOP + (H - TOP - BOTTOM) * (1.0 - (v - self.lo) / (self.hi - self.lo))
+    }
 }
 
 /// `#rgb` or `#rrggbb` as bytes (black for anything else).
@@ -136,9 +156,9 @@ pub fn line_chart_png(title: &str, y_label: &str, series: &[Series]) -> Vec<u8> 
     const GRID: u8 = 1;
     const FRAME: u8 = 2;
     const TEXT: u8 = 3;
-    let (n, lo, hi) = chart_range(series);
-    let x = |i: usize| (LEFT + (W - LEFT - RIGHT) * if n > 1 { i as f64 / (n - 1) as f64 } else { 0.5 }) as f32;
-    let y = |v: f64| (TOP + (H - TOP - BOTTOM) * (1.0 - (v - lo) / (hi - lo))) as f32;
+    let scale = ChartScale::of(series);
+    let (n, lo, hi) = (scale.n, scale.lo, scale.hi);
+    let (x, y) = (|i| scale.x(i) as f32, |v| scale.y(v) as f32);
     let mut r = Raster::new(W as u32, H as u32); // colour 0: the white background
     let text_width = |s: &str, scale: i32| s.chars().count() as i32 * CHAR_WIDTH * scale;
     r.text(((LEFT + W - RIGHT) / 2.0) as i32 - text_width(title, 2) / 2, 12, title, 2, TEXT);

@@ -50,24 +50,25 @@ pub fn with_values(source: &str, spec: &str) -> Result<String, ConfigError> {
         ConfigError::new("--values", format!("{list:?} is not a list of TOML values: {}", e.message()))
     })?;
     let mut table = parse_table(source)?;
-    let sweep = table.entry("sweep").or_insert_with(|| toml::Value::Table(toml::Table::new()));
-    let sweep = sweep.as_table_mut().ok_or_else(|| ConfigError::new("sweep", "must be a table"))?;
-    let values = sweep.entry("values").or_insert_with(|| toml::Value::Table(toml::Table::new()));
-    let values = values.as_table_mut().ok_or_else(|| ConfigError::new("sweep.values", "must be a table"))?;
-    values.insert(key.trim().to_string(), parsed["v"].clone());
+    // The key itself stays dotted: it is a path for `expand`, not a nesting here.
+    table_at(&mut table, &["sweep", "values"], "sweep.values")?.insert(key.trim().to_string(), parsed["v"].clone());
     Ok(toml::to_string(&table).expect("a TOML table serialises"))
 }
 
+/// The table at `path` under `table`, created where missing; `key` names the error.
+fn table_at<'t>(table: &'t mut toml::Table, path: &[&str], key: &str) -> Result<&'t mut toml::Table, ConfigError> {
+    let mut t = table;
+    for p in path {
+        let entry = t.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        t = entry.as_table_mut().ok_or_else(|| ConfigError::new(key, format!("{p} is not a table")))?;
+    }
+    Ok(t)
+}
+
 fn set_path(table: &mut toml::Table, path: &str, value: toml::Value) -> Result<(), ConfigError> {
-    let key = format!("sweep.values.\"{path}\"");
     let parts: Vec<&str> = path.split('.').collect();
     let (last, parents) = parts.split_last().expect("split gives one part");
-    let mut t = table;
-    for p in parents {
-        let entry = t.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        t = entry.as_table_mut().ok_or_else(|| ConfigError::new(key.clone(), format!("{p} is not a table")))?;
-    }
-    t.insert(last.to_string(), value);
+    table_at(table, parents, &format!("sweep.values.\"{path}\""))?.insert(last.to_string(), value);
     Ok(())
 }
 
@@ -150,6 +151,28 @@ pub fn expand(source: &str) -> Result<Vec<Variant>, ConfigError> {
     Ok(variants)
 }
 
+/// The table `coordinator sweep` prints: per variant its best fitness, then per setting
+/// the median and range over seeds. `summaries` are the variants' `summary.json`s.
+pub fn summary_table(variants: &[Variant], summaries: &[serde_json::Value]) -> String {
+    use std::fmt::Write as _;
+    let best = |s: &serde_json::Value| s["best_fitness"].as_f64().unwrap_or(f64::NAN);
+    let mut table = format!("{:<40} {:>6} {:>12} {:>10}\n", "setting", "seed", "best", "best gen");
+    for (v, s) in variants.iter().zip(summaries) {
+        let _ = writeln!(table, "{:<40} {:>6} {:>12.4} {:>10}", v.setting, v.seed, best(s), s["best_generation"]);
+    }
+    let _ = writeln!(table, "\n{:<40} {:>6} {:>12} {:>12} {:>12}", "setting", "runs", "median best", "min", "max");
+    let mut settings: Vec<&str> = variants.iter().map(|v| v.setting.as_str()).collect();
+    settings.dedup();
+    for setting in settings {
+        let values: Vec<f64> =
+            variants.iter().zip(summaries).filter(|(v, _)| v.setting == setting).map(|(_, s)| best(s)).collect();
+        let (lo, hi) = values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+        let median = crate::bench::median(&values);
+        let _ = writeln!(table, "{setting:<40} {:>6} {median:>12.4} {lo:>12.4} {hi:>12.4}", values.len());
+    }
+    table
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -173,6 +196,21 @@ mod tests {
         assert_eq!(v[11].dir(), std::path::Path::new("max_mutations=3,max_offspring=10/seed-11"));
         // Variants are plain experiment files: no [sweep] left.
         assert!(!v[0].source.contains("sweep"));
+    }
+
+    #[test]
+    fn the_summary_table_has_every_run_and_each_setting_s_median() {
+        let v = expand(&with_values(&with_seeds(BASE, 2).unwrap(), "neat.max_offspring=5,15").unwrap()).unwrap();
+        let summaries: Vec<serde_json::Value> = [1.0, 3.0, 10.0, 20.0]
+            .iter()
+            .map(|b| serde_json::json!({"best_fitness": b, "best_generation": 2}))
+            .collect();
+        let table = summary_table(&v, &summaries);
+        let rows: Vec<Vec<&str>> = table.lines().map(|l| l.split_whitespace().collect()).collect();
+        assert_eq!(rows[1], ["max_offspring=5", "10", "1.0000", "2"]);
+        assert_eq!(rows[4], ["max_offspring=15", "11", "20.0000", "2"]);
+        assert_eq!(rows[7], ["max_offspring=5", "2", "2.0000", "1.0000", "3.0000"]);
+        assert_eq!(rows[8], ["max_offspring=15", "2", "15.0000", "10.0000", "20.0000"]);
     }
 
     #[test]

@@ -5,8 +5,8 @@
 
 use crate::robot::RobotModel;
 use crate::sim::Episode;
-use neatwalk_shared::Network;
 use neatwalk_shared::biped::{BODY_INPUTS, BipedConfig, MAX_INPUTS, TargetMapping, signed_output};
+use neatwalk_shared::{Activation, Network};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 pub const OUTPUTS: usize = 6;
 
 /// Builds the scaled inputs from the episode's state at time `t` (s): the 15 body inputs,
-/// then the gait clock's two when `clock_hz > 0`. Returns how many were written.
+/// then the gait clock's two when `config.gait_clock_hz > 0`. Returns how many were written.
 pub fn observe(
     episode: &Episode<'_>,
     robot: &RobotModel,
@@ -60,13 +60,17 @@ pub trait Controller {
 /// scaled by `[task] output_scale` before the mapping.
 pub struct NetworkController<'a> {
     network: &'a mut Network,
+    /// The output nodes' activations, looked up once rather than every control step.
+    activations: [Activation; OUTPUTS],
     mapping: TargetMapping,
     scale: f64,
 }
 
 impl<'a> NetworkController<'a> {
+    /// Panics if the network does not have 6 outputs (tasks build networks of their shape).
     pub fn new(network: &'a mut Network, config: &BipedConfig) -> NetworkController<'a> {
-        NetworkController { network, mapping: config.target_mapping, scale: config.output_scale }
+        let activations = std::array::from_fn(|i| network.output_activation(i));
+        NetworkController { network, activations, mapping: config.target_mapping, scale: config.output_scale }
     }
 }
 
@@ -74,9 +78,9 @@ impl Controller for NetworkController<'_> {
     fn targets(&mut self, inputs: &[f64], robot: &RobotModel) -> [f64; OUTPUTS] {
         let mut out = [0.0; OUTPUTS];
         self.network.activate(inputs, &mut out);
-        for (i, o) in out.iter_mut().enumerate() {
+        for (o, &activation) in out.iter_mut().zip(&self.activations) {
             // NaN survives the clamp; the mapping reads it as 0.
-            *o = self.scale * signed_output(*o, self.network.output_activation(i)).clamp(-1.0, 1.0);
+            *o = self.scale * signed_output(*o, activation).clamp(-1.0, 1.0);
         }
         targets_from_outputs(&out, robot, self.mapping)
     }
@@ -126,7 +130,7 @@ impl Controller for RandomController {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use neatwalk_shared::{Activation, Genome};
+    use neatwalk_shared::Genome;
 
     /// Targets of a connection-free network whose outputs sit at `bias` through `activation`.
     fn saturated(activation: Activation, bias: f64, output_scale: f64) -> [f64; OUTPUTS] {

@@ -86,12 +86,11 @@ impl BipedTask {
     pub fn score(&self, t: &Trajectory) -> Evaluation {
         let c = self.sim.config();
         let mut metrics = fitness::metrics(t);
-        let steps = fitness::steps_per_leg(t);
         // Issue 7's gait: 2 m forward, 3 alternating steps per leg, no fall, the torso
         // within 20 degrees of upright on average.
         let walked = metrics["distance"] >= 2.0
-            && steps[0] >= 3
-            && steps[1] >= 3
+            && metrics["steps_right"] >= 3.0
+            && metrics["steps_left"] >= 3.0
             && !t.fell
             && metrics["mean_abs_pitch"] <= WALK_MAX_MEAN_PITCH;
         let (fitness, solved) = match self.objective {
