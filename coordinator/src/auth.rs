@@ -27,11 +27,7 @@ fn equal(a: &[u8], b: &[u8]) -> bool {
 impl Tokens {
     /// Checks the `authorization` header of a call made in `role`.
     pub fn check<T>(&self, role: Role, request: Request<T>) -> Result<Request<T>, Status> {
-        let presented = request
-            .metadata()
-            .get("authorization")
-            .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.strip_prefix("Bearer "))
+        let presented = bearer(request.metadata())
             .ok_or_else(|| Status::unauthenticated("missing `authorization: Bearer <token>`"))?;
         let (mine, other) = match role {
             Role::Client => (&self.client, &self.worker),
@@ -48,6 +44,11 @@ impl Tokens {
             Err(Status::unauthenticated("unknown token"))
         }
     }
+}
+
+/// The bearer token of a call, if it has one.
+pub fn bearer(metadata: &tonic::metadata::MetadataMap) -> Option<&str> {
+    metadata.get("authorization").and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "))
 }
 
 /// Reads a token from a file (trimmed) or an environment variable.

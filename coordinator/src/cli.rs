@@ -1,7 +1,7 @@
 //! The client commands of the `coordinator` binary, and the embedded default (`run`).
 
 use crate::auth::{Tokens, with_token};
-use crate::serve::{MAX_MESSAGE_BYTES, ServeOptions, serve};
+use crate::server::{MAX_MESSAGE_BYTES, ServeOptions, serve};
 use anyhow::{Context, bail};
 use neatwalk_proto::v1::{self, experiment_event, experiment_service_client::ExperimentServiceClient};
 use std::path::{Path, PathBuf};
@@ -229,7 +229,7 @@ impl Embedded {
             data_dir: data.to_path_buf(),
             tokens: tokens.clone(),
             tls: None,
-            lease: crate::service::DEFAULT_LEASE,
+            lease: crate::rpc::DEFAULT_LEASE,
         };
         let server = tokio::spawn(serve(listener, options, async move {
             let _ = stop_rx.await;

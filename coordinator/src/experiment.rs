@@ -17,7 +17,9 @@
 //! episode_seconds = 8.0
 //!
 //! [evaluation]        # optional
-//! penalty_fitness = 0.0   # given to a genome that failed on 3 workers
+//! penalty_fitness = 0.0   # given to an episode that failed on 3 distinct workers
+//! episodes = 1            # episodes per genome, each its own seed and its own job
+//! aggregate = "mean"      # mean, min or quantile (with quantile = q)
 //!
 //! [initial_population]   # optional: generation 0 from saved genomes instead of fresh ones
 //! genomes_json = '[...]' # a results folder's population-final.json, inlined by the
@@ -26,6 +28,7 @@
 //!
 //! Parsing is strict: every error names its key.
 
+use crate::episodes::Aggregate;
 use crate::neat::{ConfigError, NeatConfig};
 use neatwalk_shared::biped::BipedConfig;
 use neatwalk_worker::registry::{self, TaskConfig};
@@ -54,21 +57,38 @@ pub struct Budget {
     pub fitness_target: Option<f64>,
 }
 
-/// `[evaluation]`.
+/// `[evaluation]`: how each genome is evaluated.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EvaluationSection {
-    /// Fitness of a genome whose evaluation failed on 3 workers.
+    /// Fitness of an episode whose evaluation failed on `max_attempts` distinct workers.
     pub penalty_fitness: f64,
-    /// Attempts before a genome gets the penalty.
+    /// Distinct workers an episode must fail on before it gets the penalty (fewer when
+    /// fewer workers are connected).
     pub max_attempts: u32,
+    /// Episodes per genome, each with its own seed; each is a job of its own, so the
+    /// episodes of a generation spread over every worker.
+    pub episodes: u32,
+    /// How the episodes' fitnesses become the genome's (`mean`, `min`, `quantile`).
+    pub aggregate: Aggregate,
+    /// The quantile taken when `aggregate = "quantile"` (0: the worst, 0.5: the median).
+    pub quantile: f64,
 }
 
 impl Default for EvaluationSection {
     fn default() -> Self {
-        EvaluationSection { penalty_fitness: 0.0, max_attempts: 3 }
+        EvaluationSection {
+            penalty_fitness: 0.0,
+            max_attempts: 3,
+            episodes: 1,
+            aggregate: Aggregate::Mean,
+            quantile: 0.5,
+        }
     }
 }
+
+/// Most episodes per genome.
+pub const MAX_EPISODES: u32 = 1000;
 
 /// A parsed, validated experiment.
 #[derive(Debug, Clone, PartialEq)]
@@ -163,8 +183,23 @@ impl Experiment {
         if !evaluation.penalty_fitness.is_finite() {
             return Err(ConfigError::new("evaluation.penalty_fitness", "must be finite"));
         }
-        if evaluation.max_attempts == 0 {
-            return Err(ConfigError::new("evaluation.max_attempts", "must be at least 1"));
+        if !(1..=100).contains(&evaluation.max_attempts) {
+            return Err(ConfigError::new(
+                "evaluation.max_attempts",
+                format!("must be in [1, 100], got {}", evaluation.max_attempts),
+            ));
+        }
+        if !(1..=MAX_EPISODES).contains(&evaluation.episodes) {
+            return Err(ConfigError::new(
+                "evaluation.episodes",
+                format!("must be in [1, {MAX_EPISODES}], got {}", evaluation.episodes),
+            ));
+        }
+        if !(0.0..=1.0).contains(&evaluation.quantile) {
+            return Err(ConfigError::new(
+                "evaluation.quantile",
+                format!("must be in [0, 1], got {}", evaluation.quantile),
+            ));
         }
         if !registry::TASKS.contains(&experiment.task.as_str()) {
             return Err(ConfigError::new(

@@ -5,7 +5,7 @@ use clap::{Parser, Subcommand};
 use neatwalk_coordinator::auth::{Tokens, load_token};
 use neatwalk_coordinator::cli::{Client, print_summary, read_experiment, run_embedded, run_embedded_many};
 use neatwalk_coordinator::experiment::Experiment;
-use neatwalk_coordinator::serve::{ServeOptions, serve};
+use neatwalk_coordinator::server::{ServeOptions, serve};
 use std::path::PathBuf;
 
 #[derive(Parser)]

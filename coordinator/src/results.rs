@@ -10,7 +10,7 @@
 //! generations and the last, replayed with its evaluation seed), `summary.json`, and
 //! `report.html` (all of the above on one self-contained page).
 
-use crate::service::stats_from_json;
+use crate::records::{BestRecord, GenerationRecord};
 use crate::store::Store;
 use anyhow::{Context, bail};
 use std::fmt::Write as _;
@@ -38,7 +38,11 @@ pub fn write(
         .with_context(|| format!("no experiment {experiment_id} in {}", data_dir.display()))?;
     std::fs::create_dir_all(out.join("best"))?;
     std::fs::write(out.join("experiment.toml"), &stored.source)?;
-    let generations = store.generations(experiment_id)?;
+    let generations: Vec<(GenerationRecord, BestRecord)> = store
+        .generations(experiment_id)?
+        .into_iter()
+        .map(|g| Ok((g.record.map_err(anyhow::Error::msg)?, g.best.map_err(anyhow::Error::msg)?)))
+        .collect::<anyhow::Result<_>>()?;
     let mut csv = String::from(
         "generation,evaluations,min_fitness,mean_fitness,median_fitness,max_fitness,species,best_hidden_nodes,best_enabled_connections,mean_hidden_nodes,mean_enabled_connections,evaluations_per_second,wall_ms",
     );
@@ -46,9 +50,8 @@ pub fn write(
         write!(csv, ",best_{m}")?;
     }
     csv.push('\n');
-    let mut best_overall: Option<serde_json::Value> = None;
-    for (generation, stats_json, best_json) in &generations {
-        let s = stats_from_json(&serde_json::from_str(stats_json)?);
+    let mut best_overall: Option<&BestRecord> = None;
+    for (s, best) in &generations {
         write!(
             csv,
             "{},{},{},{},{},{},{},{},{},{},{},{:.1},{:.3}",
@@ -73,21 +76,17 @@ pub fn write(
             }
         }
         csv.push('\n');
-        let best: serde_json::Value = serde_json::from_str(best_json)?;
-        std::fs::write(out.join(format!("best/gen-{generation:04}.json")), serde_json::to_string_pretty(&best)?)?;
-        if best_overall.as_ref().is_none_or(|b| best["fitness"].as_f64() > b["fitness"].as_f64()) {
+        std::fs::write(out.join(format!("best/gen-{:04}.json", s.generation)), serde_json::to_string_pretty(best)?)?;
+        if best_overall.is_none_or(|b| best.fitness > b.fitness) {
             best_overall = Some(best);
         }
     }
     std::fs::write(out.join("stats.csv"), csv)?;
-    let stats: Vec<_> = generations
-        .iter()
-        .map(|(_, s, _)| serde_json::from_str(s).map(|v| stats_from_json(&v)))
-        .collect::<Result<_, _>>()?;
-    let curve = |name, colour, f: fn(&neatwalk_proto::v1::GenerationStats) -> f64| crate::plot::Series {
+    let stats: Vec<&GenerationRecord> = generations.iter().map(|(s, _)| s).collect();
+    let curve = |name, colour, f: fn(&GenerationRecord) -> f64| crate::plot::Series {
         name,
         colour,
-        values: stats.iter().map(f).collect(),
+        values: stats.iter().map(|s| f(s)).collect(),
     };
     let title = format!("{experiment_id}: fitness per generation");
     let curves = [
@@ -109,12 +108,10 @@ pub fn write(
         let genomes: Vec<_> = p.members().iter().map(|m| &m.genome).collect();
         std::fs::write(out.join("population-final.json"), serde_json::to_string(&genomes)?)?;
     }
-    if let Some(b) = &best_overall {
+    if let Some(b) = best_overall {
         std::fs::write(out.join("best.json"), serde_json::to_string_pretty(b)?)?;
-        if let Ok(genome) = serde_json::from_value::<neatwalk_shared::Genome>(b["genome"].clone()) {
-            let (inputs, outputs) = crate::export::io_names(b["task"].as_str(), &genome);
-            std::fs::write(out.join("network.svg"), crate::plot::network(&genome, &inputs, &outputs))?;
-        }
+        let (inputs, outputs) = crate::export::io_names(Some(&b.task), &b.genome);
+        std::fs::write(out.join("network.svg"), crate::plot::network(&b.genome, &inputs, &outputs))?;
     }
     let count = generations.len() as u64;
     let chosen = gif_generations.map_or_else(|| gait_generations(count), <[u64]>::to_vec);
@@ -127,12 +124,12 @@ pub fn write(
     let gifs = write_gaits(&stored.source, &generations, &chosen, out)?;
     let summary = serde_json::json!({
         "experiment_id": experiment_id,
-        "state": stored.state,
-        "error": stored.error,
+        "state": stored.state.as_str(),
+        "error": stored.state.error(),
         "generations": generations.len(),
-        "best_fitness": best_overall.as_ref().map(|b| b["fitness"].clone()),
-        "best_generation": best_overall.as_ref().map(|b| b["generation"].clone()),
-        "best_metrics": best_overall.as_ref().map(|b| b["metrics"].clone()),
+        "best_fitness": best_overall.map(|b| b.fitness),
+        "best_generation": best_overall.map(|b| b.generation),
+        "best_metrics": best_overall.map(|b| &b.metrics),
         "gait_gifs": gifs,
     });
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
@@ -154,7 +151,7 @@ pub fn gait_generations(count: u64) -> Vec<u64> {
 /// replayed with the seed it was evaluated with. Returns the file names.
 fn write_gaits(
     source: &str,
-    generations: &[(u64, String, String)],
+    generations: &[(GenerationRecord, BestRecord)],
     chosen: &[u64],
     out: &Path,
 ) -> anyhow::Result<Vec<String>> {
@@ -166,14 +163,10 @@ fn write_gaits(
     let every = (task.sim().config().physics_hz / 25.0).round().max(1.0) as u32;
     let mut names = Vec::new();
     for &g in chosen {
-        let best: serde_json::Value = serde_json::from_str(&generations[g as usize].2)?;
-        let genome: neatwalk_shared::Genome = serde_json::from_value(best["genome"].clone())?;
-        let mut net = neatwalk_shared::Network::compile(&genome)?;
-        let seed = neatwalk_shared::seed::evaluation_seed(
-            experiment.experiment.seed,
-            g,
-            best["genome_id"].as_u64().unwrap_or(0),
-        );
+        let best = &generations[g as usize].1;
+        let mut net = neatwalk_shared::Network::compile(&best.genome)?;
+        // Episode 0 of the genome: the episode every run has.
+        let seed = neatwalk_shared::seed::episode_seed(experiment.experiment.seed, g, best.genome_id, 0);
         let options = neatwalk_worker::episode::EpisodeOptions { frame_every: Some(every), ..Default::default() };
         let trajectory = task.episode(&mut net, seed, options);
         let name = format!("gait-gen-{g:04}.gif");

@@ -4,6 +4,7 @@
 use crate::cli::Embedded;
 use crate::local::evaluate_pending;
 use crate::neat::{NeatConfig, Population, Preset};
+use crate::records::GenerationRecord;
 use neatwalk_proto::v1;
 use std::time::{Duration, Instant};
 
@@ -15,7 +16,7 @@ fn scratch(name: &str) -> std::path::PathBuf {
 
 /// Runs an experiment on `workers` embedded workers of `threads` threads; returns the
 /// per-generation stats.
-pub async fn run(text: &str, workers: usize, threads: usize, name: &str) -> anyhow::Result<Vec<v1::GenerationStats>> {
+pub async fn run(text: &str, workers: usize, threads: usize, name: &str) -> anyhow::Result<Vec<GenerationRecord>> {
     let data = scratch(name);
     let mut cluster = Embedded::start(&data).await?;
     for i in 0..workers {
@@ -27,8 +28,8 @@ pub async fn run(text: &str, workers: usize, threads: usize, name: &str) -> anyh
     let stats = crate::store::Store::open(&data)?
         .generations(&id)?
         .into_iter()
-        .map(|(_, s, _)| crate::service::stats_from_json(&serde_json::from_str(&s).unwrap_or_default()))
-        .collect();
+        .map(|g| g.record.map_err(anyhow::Error::msg))
+        .collect::<anyhow::Result<_>>()?;
     cluster.shutdown().await;
     let _ = std::fs::remove_dir_all(&data);
     Ok(stats)
@@ -59,7 +60,7 @@ pub async fn dispatch(population: usize, generations: u64) -> anyhow::Result<(f6
 pub async fn scaling() -> anyhow::Result<(f64, f64)> {
     let text = "[experiment]\ntask = \"biped-stand\"\nseed = 1\n[budget]\ngenerations = 4\n[neat]\npreset = \"canonical\"\n\
                 population_size = 200\nhidden_activation = \"two_tanh\"\noutput_activation = \"two_tanh\"\n";
-    let wall = |s: Vec<v1::GenerationStats>| crate::bench::median(&s.iter().map(|g| g.wall_ms).collect::<Vec<_>>());
+    let wall = |s: Vec<GenerationRecord>| crate::bench::median(&s.iter().map(|g| g.wall_ms).collect::<Vec<_>>());
     let one = wall(run(text, 1, 1, "scale1").await?);
     let two = wall(run(text, 2, 1, "scale2").await?);
     Ok((one, two))

@@ -65,6 +65,13 @@ pub struct BipedConfig {
     pub physics_hz: f64,
     /// Solver iterations (substeps) per physics step.
     pub solver_iterations: usize,
+    /// Velocity-solver (PGS) passes inside each substep (rapier's
+    /// `num_internal_pgs_iterations`). At 120 Hz with one substep, one pass leaves the
+    /// multibody marginal: holding its pose it falls after 12 s on the flat box and after
+    /// about 1 s on any other ground shape (height field, mesh, hull). Two passes stand
+    /// 20 s on flat and uneven ground at the same cost (docs/RESULTS.md). The experiments
+    /// that reproduce earlier results keep 1.
+    pub solver_pgs_iterations: usize,
     /// The network runs every this many physics steps (1: every step, as the reference).
     pub control_every: u32,
     /// The episode ends when the torso centre drops below this height (m).
@@ -210,7 +217,11 @@ pub struct WalkDistanceConfig {
     pub stride_cap: f64,
 }
 
-/// Seeded perturbations (all from the episode seed).
+/// Seeded perturbations and domain randomisation, all drawn from the episode seed and
+/// all off by default (a default episode is the flat, nominal one).
+///
+/// Each kind draws from its own random stream derived from the episode seed, so turning
+/// one on never changes what another draws.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PerturbationConfig {
@@ -218,10 +229,27 @@ pub struct PerturbationConfig {
     pub push_rate_hz: f64,
     /// Largest push impulse (N s), drawn uniformly in `[-push_impulse, push_impulse]`.
     pub push_impulse: f64,
-    /// Ground made of steps of random height in `[-ground_roughness, ground_roughness]` (m; 0: flat).
+    /// Uneven ground: one continuous height field whose vertices, every `ground_segment`
+    /// metres, have heights drawn uniformly in `[-ground_roughness, ground_roughness]`
+    /// (m; 0: the flat ground). The first 0.5 m ahead of the start are flat.
     pub ground_roughness: f64,
-    /// Length of one ground step (m).
+    /// Distance between two height-field vertices (m).
     pub ground_segment: f64,
+    /// `[lo, hi]`: the friction of every contact is scaled by one factor drawn per episode
+    /// in this range (`[1, 1]`: off).
+    pub friction_scale: [f64; 2],
+    /// `[lo, hi]`: each link's mass is scaled by its own factor drawn in this range.
+    pub mass_scale: [f64; 2],
+    /// `[lo, hi]`: each joint's servo stiffness `kp` is scaled by its own factor drawn in
+    /// this range (the damping `kd` is kept).
+    pub kp_scale: [f64; 2],
+    /// Start-pose perturbation (rad): each joint angle and the torso pitch start offset by
+    /// `U(-start_pose, start_pose)`, the robot raised or lowered so that its lowest point
+    /// is where the nominal pose's is (0: off).
+    pub start_pose: f64,
+    /// Sensor noise: Gaussian noise of this standard deviation added to each of the 15 body
+    /// inputs after their scaling, every control step (the gait clock is exact; 0: off).
+    pub sensor_noise: f64,
 }
 
 impl Default for BipedConfig {
@@ -231,6 +259,7 @@ impl Default for BipedConfig {
             episode_seconds: 8.0,
             physics_hz: 120.0,
             solver_iterations: 1,
+            solver_pgs_iterations: 2,
             control_every: 1,
             fall_height: 0.5,
             start_height: 1.1,
@@ -295,7 +324,17 @@ impl Default for WalkDistanceConfig {
 
 impl Default for PerturbationConfig {
     fn default() -> Self {
-        PerturbationConfig { push_rate_hz: 0.0, push_impulse: 20.0, ground_roughness: 0.0, ground_segment: 0.5 }
+        PerturbationConfig {
+            push_rate_hz: 0.0,
+            push_impulse: 20.0,
+            ground_roughness: 0.0,
+            ground_segment: 0.5,
+            friction_scale: [1.0, 1.0],
+            mass_scale: [1.0, 1.0],
+            kp_scale: [1.0, 1.0],
+            start_pose: 0.0,
+            sensor_noise: 0.0,
+        }
     }
 }
 
@@ -330,6 +369,11 @@ impl BipedConfig {
                 })
             }
         };
+        // Every number first: NaN or an infinity in any weight would make every fitness NaN
+        // (refused one by one by the workers: a run of penalties, not an error).
+        if let Some(key) = first_non_finite(&serde_json::to_value(self).expect("a config serialises"), "") {
+            return Err(BipedConfigError { key: format!("{prefix}.{key}"), problem: "must be a finite number".into() });
+        }
         let e = self;
         check(
             e.episode_seconds > 0.0 && e.episode_seconds <= 600.0,
@@ -343,6 +387,12 @@ impl BipedConfig {
             "solver_iterations",
             "in [1, 50]",
             e.solver_iterations.to_string(),
+        )?;
+        check(
+            (1..=50).contains(&e.solver_pgs_iterations),
+            "solver_pgs_iterations",
+            "in [1, 50]",
+            e.solver_pgs_iterations.to_string(),
         )?;
         check((1..=100).contains(&e.control_every), "control_every", "in [1, 100]", e.control_every.to_string())?;
         check(e.output_scale > 0.0 && e.output_scale <= 1.0, "output_scale", "in (0, 1]", e.output_scale.to_string())?;
@@ -397,7 +447,43 @@ impl BipedConfig {
             "in [0.05, 100]",
             p.ground_segment.to_string(),
         )?;
+        for (key, [lo, hi]) in
+            [("friction_scale", p.friction_scale), ("mass_scale", p.mass_scale), ("kp_scale", p.kp_scale)]
+        {
+            check(
+                lo > 0.0 && lo <= hi && hi <= 10.0,
+                &format!("perturbation.{key}"),
+                "a range [lo, hi] with 0 < lo <= hi <= 10",
+                format!("[{lo}, {hi}]"),
+            )?;
+        }
+        check(
+            (0.0..=0.5).contains(&p.start_pose),
+            "perturbation.start_pose",
+            "in [0, 0.5] rad",
+            p.start_pose.to_string(),
+        )?;
+        check(
+            (0.0..=1.0).contains(&p.sensor_noise),
+            "perturbation.sensor_noise",
+            "in [0, 1]",
+            p.sensor_noise.to_string(),
+        )?;
         Ok(())
+    }
+}
+
+/// The dotted path of the first non-finite number in a serialised config, if any:
+/// serde_json writes NaN and the infinities as `null`, and a config has no other null.
+fn first_non_finite(v: &serde_json::Value, path: &str) -> Option<String> {
+    let join = |k: &str| if path.is_empty() { k.to_string() } else { format!("{path}.{k}") };
+    match v {
+        serde_json::Value::Null => Some(path.to_string()),
+        serde_json::Value::Object(o) => o.iter().find_map(|(k, v)| first_non_finite(v, &join(k))),
+        serde_json::Value::Array(a) => {
+            a.iter().enumerate().find_map(|(i, v)| first_non_finite(v, &format!("{path}[{i}]")))
+        }
+        _ => None,
     }
 }
 
@@ -423,7 +509,8 @@ mod tests {
         for bad in [0.0, 1.5, f64::NAN] {
             let e = BipedConfig { output_scale: bad, ..BipedConfig::default() }.validate("task").unwrap_err();
             assert_eq!(e.key, "task.output_scale");
-            assert!(e.problem.contains("(0, 1]"), "{}", e.problem);
+            let expected = if bad.is_nan() { "finite" } else { "(0, 1]" };
+            assert!(e.problem.contains(expected), "{}", e.problem);
         }
     }
 
@@ -467,6 +554,30 @@ mod tests {
             }
         }
         assert_eq!(z.normalise(0.0, lo, hi), 0.0);
+    }
+
+    #[test]
+    fn every_number_must_be_finite_and_ranges_ordered() {
+        let mut c = BipedConfig::default();
+        c.stand.pitch_weight = f64::INFINITY;
+        assert_eq!(c.validate("task").unwrap_err().key, "task.stand.pitch_weight");
+        let mut c = BipedConfig::default();
+        c.walk.base = f64::NAN;
+        let e = c.validate("task").unwrap_err();
+        assert_eq!((e.key.as_str(), e.problem.as_str()), ("task.walk.base", "must be a finite number"));
+        let mut c = BipedConfig::default();
+        c.perturbation.mass_scale = [1.0, f64::NAN];
+        assert_eq!(c.validate("task").unwrap_err().key, "task.perturbation.mass_scale[1]");
+        let mut c = BipedConfig::default();
+        c.perturbation.kp_scale = [1.2, 0.8];
+        let e = c.validate("task").unwrap_err();
+        assert!(e.key == "task.perturbation.kp_scale" && e.problem.contains("[1.2, 0.8]"), "{e}");
+        let mut c = BipedConfig::default();
+        c.perturbation.sensor_noise = -0.1;
+        assert_eq!(c.validate("task").unwrap_err().key, "task.perturbation.sensor_noise");
+        let mut c = BipedConfig::default();
+        c.perturbation.start_pose = 0.6;
+        assert_eq!(c.validate("task").unwrap_err().key, "task.perturbation.start_pose");
     }
 
     #[test]

@@ -1,8 +1,8 @@
 //! Portable seed derivation.
 //!
 //! Every episode's randomness (perturbations, uneven ground, random starts) comes from a
-//! seed derived from `(experiment seed, generation, genome id)` only, so a genome gets the
-//! same episode whichever worker runs it, whenever, and however often.
+//! seed derived from `(experiment seed, generation, genome id, episode index)` only, so a
+//! genome gets the same episodes whichever worker runs them, whenever, and however often.
 
 /// One round of SplitMix64: a fast, well-mixed bijection on `u64`.
 #[inline]
@@ -18,6 +18,24 @@ pub fn evaluation_seed(experiment_seed: u64, generation: u64, genome_id: u64) ->
     splitmix64(splitmix64(splitmix64(experiment_seed) ^ generation) ^ genome_id)
 }
 
+/// The seed of episode `episode` of one genome in one generation. Episode 0 is the
+/// evaluation seed itself (a run with one episode per genome is the run it always was);
+/// episode `k > 0` is `splitmix64(evaluation_seed ^ k)`.
+pub fn episode_seed(experiment_seed: u64, generation: u64, genome_id: u64, episode: u32) -> u64 {
+    let base = evaluation_seed(experiment_seed, generation, genome_id);
+    if episode == 0 { base } else { splitmix64(base ^ u64::from(episode)) }
+}
+
+/// Seeds of held-out test episodes (`coordinator evaluate`, the report's generalisation
+/// table): `splitmix64(TEST_SALT ^ i)`. Training seeds are splitmix outputs of other
+/// inputs, so the test set is, for all practical purposes, episodes no run trained on; and
+/// it is the same for every controller, so two controllers are compared on the same ground.
+pub fn test_seed(index: u64) -> u64 {
+    /// "heldout!" in ASCII.
+    const TEST_SALT: u64 = 0x6865_6c64_6f75_7421;
+    splitmix64(TEST_SALT ^ index)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -31,6 +49,15 @@ mod tests {
         assert_ne!(base, evaluation_seed(1, 2, 4));
         // Swapping generation and genome id must not collide.
         assert_ne!(evaluation_seed(1, 2, 3), evaluation_seed(1, 3, 2));
+    }
+
+    #[test]
+    fn episode_zero_is_the_evaluation_seed_and_the_others_differ() {
+        assert_eq!(episode_seed(1, 2, 3, 0), evaluation_seed(1, 2, 3));
+        let seeds: std::collections::BTreeSet<u64> = (0..100).map(|k| episode_seed(1, 2, 3, k)).collect();
+        assert_eq!(seeds.len(), 100);
+        assert_ne!(episode_seed(1, 2, 3, 1), episode_seed(1, 2, 4, 1));
+        assert_ne!(test_seed(0), test_seed(1));
     }
 
     #[test]

@@ -176,6 +176,11 @@ fn nan_unknown_leases_and_duplicates_from_a_worker_are_handled() {
     let reference = clean_run("bad-worker-ref", XOR, 1);
     let mut c = Cluster::new("bad-worker");
     c.start_coordinator().unwrap();
+    // An honest worker is connected but stopped: the bad one is not alone, so its
+    // failures are not "on every worker there is" (which would mean the penalty).
+    c.add_worker(1).unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    c.workers[0].signal("-STOP");
     let id = c.submit(XOR).unwrap();
     runtime().block_on(async {
         // A hand-written worker: answers its first lease with NaN for every genome, sends
@@ -217,6 +222,7 @@ fn nan_unknown_leases_and_duplicates_from_a_worker_are_handled() {
                     .iter()
                     .map(|g| v1::GenomeResult {
                         genome_id: g.genome_id,
+                        episode: g.episode,
                         outcome: Some(v1::genome_result::Outcome::Evaluation(v1::Evaluation {
                             fitness: f64::NAN,
                             ..Default::default()
@@ -238,8 +244,8 @@ fn nan_unknown_leases_and_duplicates_from_a_worker_are_handled() {
         }
         drop(tx);
     });
-    // Real workers finish the run; it must equal the clean one.
-    c.add_worker(1).unwrap();
+    // The honest worker finishes the run; it must equal the clean one.
+    c.workers[0].signal("-CONT");
     c.wait_finished(&id, LONG).unwrap();
     assert_eq!(outcome(&c.report(&id).unwrap()).unwrap(), reference);
 }

@@ -37,8 +37,11 @@ pub fn evaluate_batch(task: &dyn Task, jobs: &[v1::GenomeJob], threads: usize) -
                     let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                     let Some(job) = jobs.get(i) else { break };
                     let outcome = evaluate_job(task, job);
-                    results.lock().unwrap_or_else(|p| p.into_inner())[i] =
-                        Some(v1::GenomeResult { genome_id: job.genome_id, outcome: Some(outcome) });
+                    results.lock().unwrap_or_else(|p| p.into_inner())[i] = Some(v1::GenomeResult {
+                        genome_id: job.genome_id,
+                        episode: job.episode,
+                        outcome: Some(outcome),
+                    });
                 }
             });
         }
@@ -69,6 +72,11 @@ fn evaluate_job(task: &dyn Task, job: &v1::GenomeJob) -> v1::genome_result::Outc
             Outcome::Failure(format!("evaluation panicked: {}", what.unwrap_or_default()))
         }
     }
+}
+
+/// How often to renew leases that last `lease_ms`.
+pub fn heartbeat_interval(lease_ms: u64) -> Duration {
+    Duration::from_millis((lease_ms / 4).clamp(10, 1000))
 }
 
 async fn connect(url: &str) -> Result<Channel, tonic::transport::Error> {
@@ -138,12 +146,18 @@ async fn session(options: &WorkerOptions, mut shutdown: watch::Receiver<bool>) -
 
     let active: Arc<Mutex<BTreeSet<u64>>> = Arc::default();
     let cancelled: Arc<Mutex<BTreeSet<u64>>> = Arc::default();
+    // Heartbeats come four times per lease (at most once a second), so a healthy lease
+    // never expires however short the coordinator makes them.
+    let (lease_ms_tx, mut lease_ms) = watch::channel(10_000u64);
     let heartbeat = {
         let (tx, active) = (tx.clone(), active.clone());
         tokio::spawn(async move {
-            let mut tick = tokio::time::interval(Duration::from_secs(1));
             loop {
-                tick.tick().await;
+                let every = heartbeat_interval(*lease_ms.borrow_and_update());
+                tokio::select! {
+                    _ = tokio::time::sleep(every) => {}
+                    _ = lease_ms.changed() => continue,
+                }
                 let lease_ids: Vec<u64> = active.lock().unwrap_or_else(|p| p.into_inner()).iter().copied().collect();
                 if tx.send(message(worker_message::Message::Heartbeat(v1::Heartbeat { lease_ids }))).await.is_err() {
                     return;
@@ -189,6 +203,9 @@ async fn session(options: &WorkerOptions, mut shutdown: watch::Receiver<bool>) -
                 };
                 match msg.message {
                     Some(coordinator_message::Message::Assignment(a)) => {
+                        if a.lease_ms > 0 && a.lease_ms < *lease_ms_tx.borrow() {
+                            let _ = lease_ms_tx.send(a.lease_ms);
+                        }
                         if let Some(spec) = &a.task {
                             let built = toml::from_str::<TaskConfig>(&spec.config_toml)
                                 .map_err(|e| e.to_string())
@@ -206,6 +223,7 @@ async fn session(options: &WorkerOptions, mut shutdown: watch::Receiver<bool>) -
                             None => {
                                 let results = a.genomes.iter().map(|g| v1::GenomeResult {
                                     genome_id: g.genome_id,
+                                    episode: g.episode,
                                     outcome: Some(v1::genome_result::Outcome::Failure(format!("unknown task hash {}", a.task_hash))),
                                 }).collect();
                                 let _ = tx.send(message(worker_message::Message::Result(v1::LeaseResult { lease_id: a.lease_id, results }))).await;

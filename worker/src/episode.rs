@@ -1,9 +1,10 @@
 //! Running one episode: controller in the loop, perturbations, and the per-step record
 //! that fitness functions, metrics and replays read.
 
+use crate::conditions::{EpisodeConditions, Ground, SensorNoise};
 use crate::controller::{Controller, observe};
 use crate::sim::{BipedSim, LinkPose};
-use neatwalk_shared::biped::MAX_INPUTS;
+use neatwalk_shared::biped::{BODY_INPUTS, MAX_INPUTS};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -50,6 +51,8 @@ pub struct Trajectory {
     /// Link poses every `frame_every` steps, when recording a replay.
     pub frames: Vec<Vec<LinkPose>>,
     pub frame_every: u32,
+    /// The ground the episode ran on (replays draw it).
+    pub ground: Ground,
 }
 
 /// What to record besides the step records.
@@ -61,30 +64,28 @@ pub struct EpisodeOptions {
     pub check_joints: bool,
 }
 
-/// Seeded ground heights (one per segment), flat around the start; empty when flat.
-pub fn ground_heights(sim: &BipedSim, rng: &mut ChaCha8Rng) -> Vec<f64> {
-    let p = &sim.config().perturbation;
-    if p.ground_roughness <= 0.0 {
-        return Vec::new();
-    }
-    // Segments from x = -1 m to well past the farthest an 8 s walk can go.
-    let length = 2.0 + 3.0 * sim.config().episode_seconds;
-    let n = (length / p.ground_segment).ceil() as usize;
-    (0..n)
-        .map(|i| {
-            let x = -1.0 + i as f64 * p.ground_segment;
-            if x < 0.5 { 0.0 } else { rng.random_range(-p.ground_roughness..=p.ground_roughness) }
-        })
-        .collect()
+/// Runs one episode of `sim` under `controller`; all randomness comes from `seed`: the
+/// episode's conditions ([`EpisodeConditions::draw`]), its pushes and its sensor noise.
+pub fn run_episode(sim: &BipedSim, controller: &mut dyn Controller, seed: u64, options: EpisodeOptions) -> Trajectory {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let conditions = EpisodeConditions::draw(sim.config(), sim.robot().links.len(), &mut rng, seed);
+    run_episode_in(sim, controller, &conditions, &mut rng, seed, options)
 }
 
-/// Runs one episode of `sim` under `controller`; all randomness comes from `seed`.
-pub fn run_episode(sim: &BipedSim, controller: &mut dyn Controller, seed: u64, options: EpisodeOptions) -> Trajectory {
+/// Runs one episode under given conditions; `rng` draws the pushes, `seed` seeds the
+/// sensor noise. [`run_episode`] is this with the conditions drawn from the seed.
+pub fn run_episode_in(
+    sim: &BipedSim,
+    controller: &mut dyn Controller,
+    conditions: &EpisodeConditions,
+    rng: &mut ChaCha8Rng,
+    seed: u64,
+    options: EpisodeOptions,
+) -> Trajectory {
     let config = sim.config();
     let robot = sim.robot();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let heights = ground_heights(sim, &mut rng);
-    let mut episode = sim.episode(&heights);
+    let mut episode = sim.episode(conditions);
+    let mut noise = SensorNoise::new(config.perturbation.sensor_noise, seed);
     let total_steps = config.episode_steps();
     let push_probability = (config.perturbation.push_rate_hz / config.physics_hz).min(1.0);
     let mut t = Trajectory {
@@ -93,12 +94,16 @@ pub fn run_episode(sim: &BipedSim, controller: &mut dyn Controller, seed: u64, o
         dt: 1.0 / config.physics_hz,
         start_x: f64::from(episode.link_pose(0).x),
         frame_every: options.frame_every.unwrap_or(0),
+        ground: conditions.ground.clone(),
         ..Trajectory::default()
     };
     let mut inputs = [0.0; MAX_INPUTS];
     for step in 0..total_steps {
         if step % u64::from(config.control_every) == 0 {
             let n = observe(&episode, robot, step as f64 * t.dt, config, &mut inputs);
+            if let Some(noise) = &mut noise {
+                noise.apply(&mut inputs[..BODY_INPUTS]);
+            }
             let targets = controller.targets(&inputs[..n], robot);
             episode.set_targets(&targets);
         }
@@ -124,9 +129,10 @@ pub fn run_episode(sim: &BipedSim, controller: &mut dyn Controller, seed: u64, o
             break;
         }
         let targets = episode.targets();
+        let kp = episode.kp();
         let mut effort = 0.0;
         for (i, j) in robot.joints.iter().enumerate() {
-            let tau = config.kp * (targets[i] - f64::from(q[i])) - config.kd * f64::from(qd[i]);
+            let tau = kp[i] * (targets[i] - f64::from(q[i])) - config.kd * f64::from(qd[i]);
             effort += tau.abs().min(j.effort) / j.effort;
         }
         let pitch = f64::from(torso.pitch);

@@ -4,7 +4,7 @@
 use crate::episode::Trajectory;
 use crate::raster::Raster;
 use crate::robot::RobotModel;
-use crate::sim::LinkPose;
+use crate::sim::corners;
 use std::io::Write;
 
 /// Image width (px).
@@ -26,17 +26,6 @@ const PALETTE: [u8; 24] = [
     225, 225, 225, // 6 distance marks
     200, 40, 40, // 7 start line
 ];
-
-/// World corners of a link's box, in the side view `(x, z)`.
-fn box_corners(pose: &LinkPose, half: [f64; 3], center: [f64; 3]) -> [(f32, f32); 4] {
-    let (s, c) = pose.pitch.sin_cos();
-    let (hx, hz) = (half[0] as f32, half[2] as f32);
-    let (cx, cz) = (center[0] as f32, center[2] as f32);
-    [(-hx, -hz), (hx, -hz), (hx, hz), (-hx, hz)].map(|(px, pz)| {
-        let (lx, lz) = (cx + px, cz + pz);
-        (pose.x + c * lx - s * lz, pose.z + s * lx + c * lz)
-    })
-}
 
 /// Colour of each link: torso dark, right chain blue, left chain orange.
 fn link_colours(robot: &RobotModel) -> Vec<u8> {
@@ -60,6 +49,12 @@ pub fn write_gif(t: &Trajectory, robot: &RobotModel, out: impl Write) -> std::io
         3 => 1,
         _ => 2,
     });
+    // Centimetre bumps are a pixel or two high: say how uneven the ground is.
+    let relief = {
+        let v = t.ground.vertices();
+        let (lo, hi) = v.iter().fold((0.0f64, 0.0f64), |(lo, hi), &(_, z)| (lo.min(z), hi.max(z)));
+        (!v.is_empty()).then(|| format!("ground {:.1} to {:.1}cm", lo * 100.0, hi * 100.0))
+    };
     for (k, frame) in t.frames.iter().enumerate() {
         let mut canvas = Raster::new(u32::from(WIDTH), u32::from(HEIGHT));
         let cam = frame[0].x;
@@ -72,14 +67,23 @@ pub fn write_gif(t: &Trajectory, robot: &RobotModel, out: impl Write) -> std::io
             let colour = if m == 0 { 7 } else { 6 };
             canvas.rect(px as i32, 20, px as i32 + 1, GROUND_Y as i32, colour);
         }
-        canvas.rect(0, GROUND_Y as i32, i32::from(WIDTH), i32::from(HEIGHT), 1);
+        // The ground: a filled strip under its profile, one column at a time (flat: z = 0).
+        for px in 0..i32::from(WIDTH) {
+            let x = cam + (px as f32 - f32::from(WIDTH) / 2.0) / SCALE;
+            let z = t.ground.height_at(f64::from(x)) as f32;
+            let top = (GROUND_Y - z * SCALE).round() as i32;
+            canvas.rect(px, top, px + 1, i32::from(HEIGHT), 1);
+        }
         for &i in &order {
-            let corners = box_corners(&frame[i], robot.links[i].half_extents, robot.links[i].box_center).map(to_px);
+            let corners = corners(&frame[i], robot.links[i].half_extents, robot.links[i].box_center).map(to_px);
             canvas.polygon(&corners, colours[i]);
         }
         let time = k as f64 * f64::from(t.frame_every) * t.dt;
         let distance = f64::from(frame[0].x) - t.start_x;
         canvas.text(8, 8, &format!("t={time:.1}s x={distance:.2}m"), 2, 5);
+        if let Some(relief) = &relief {
+            canvas.text(8, 24, relief, 2, 5);
+        }
         let mut f = gif::Frame::from_indexed_pixels(WIDTH, HEIGHT, canvas.pixels, None);
         f.delay = delay;
         encoder.write_frame(&f).map_err(std::io::Error::other)?;

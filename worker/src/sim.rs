@@ -13,6 +13,7 @@
 //! ([`BipedSim::episode`]); rapier's `enhanced-determinism` makes an episode a pure
 //! function of the controller and the seed.
 
+use crate::conditions::{EpisodeConditions, Ground};
 use crate::robot::RobotModel;
 use neatwalk_shared::biped::BipedConfig;
 use rapier3d::prelude::*;
@@ -58,6 +59,10 @@ pub struct BipedSim {
     joint_handles: Vec<MultibodyJointHandle>,
     /// Collider of each foot (right, left).
     foot_colliders: [ColliderHandle; 2],
+    /// The ground's collider (a flat box, or an episode's height field).
+    ground_collider: ColliderHandle,
+    /// The multibody joint from the fixed anchor to the torso (x, z and pitch free).
+    root_joint: MultibodyJointHandle,
 }
 
 /// One running episode.
@@ -70,6 +75,8 @@ pub struct Episode<'a> {
     gravity: Vector,
     /// Last commanded target per joint (rad).
     targets: [f64; 6],
+    /// Servo stiffness per joint in this episode (N m / rad).
+    kp: [f64; 6],
 }
 
 impl BipedSim {
@@ -82,7 +89,7 @@ impl BipedSim {
 
         // Ground: a large fixed box whose top face is z = 0.
         let ground = bodies.insert(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.5)));
-        colliders.insert_with_parent(
+        let ground_collider = colliders.insert_with_parent(
             ColliderBuilder::cuboid(1000.0, 5.0, 0.5)
                 .friction(config.friction as f32)
                 .collision_groups(InteractionGroups::new(GROUND_GROUP, ROBOT_GROUP, InteractionTestMode::And)),
@@ -151,6 +158,7 @@ impl BipedSim {
         let params = IntegrationParameters {
             dt: (1.0 / config.physics_hz) as f32,
             num_solver_iterations: config.solver_iterations,
+            num_internal_pgs_iterations: config.solver_pgs_iterations,
             ..IntegrationParameters::default()
         };
         let template = World {
@@ -162,7 +170,17 @@ impl BipedSim {
             broad_phase: BroadPhaseBvh::new(),
             narrow_phase: NarrowPhase::new(),
         };
-        BipedSim { robot, config, template, params, link_bodies, joint_handles, foot_colliders }
+        BipedSim {
+            robot,
+            config,
+            template,
+            params,
+            link_bodies,
+            joint_handles,
+            foot_colliders,
+            ground_collider,
+            root_joint: root_handle,
+        }
     }
 
     /// The robot model.
@@ -175,30 +193,44 @@ impl BipedSim {
         &self.config
     }
 
-    /// A fresh episode: a clone of the template world. `ground_heights` (one per
-    /// `ground_segment`, starting 1 m behind the robot) makes the ground uneven.
-    pub fn episode(&self, ground_heights: &[f64]) -> Episode<'_> {
+    /// A fresh episode: a clone of the template world under `conditions` (ground,
+    /// friction, masses, servo strengths, start pose). The nominal conditions touch
+    /// nothing, so a nominal episode is exactly the template.
+    pub fn episode(&self, conditions: &EpisodeConditions) -> Episode<'_> {
         let mut world = self.template.clone();
-        if !ground_heights.is_empty() {
-            let seg = self.config.perturbation.ground_segment;
-            for (i, h) in ground_heights.iter().enumerate() {
-                // A box per segment whose top sits at height h.
-                let x = -1.0 + (i as f64 + 0.5) * seg;
-                let body = world.bodies.insert(RigidBodyBuilder::fixed().translation(Vector::new(
-                    x as f32,
-                    0.0,
-                    (h - 0.5) as f32,
-                )));
-                world.colliders.insert_with_parent(
-                    ColliderBuilder::cuboid((seg / 2.0) as f32, 5.0, 0.5)
-                        .friction(self.config.friction as f32)
-                        .collision_groups(InteractionGroups::new(GROUND_GROUP, ROBOT_GROUP, InteractionTestMode::And)),
-                    body,
-                    &mut world.bodies,
-                );
+        if let Ground::Profile { start_x, spacing, heights } = &conditions.ground {
+            // The flat box becomes one continuous height field on the same ground body
+            // (handles unchanged). Parry's height field spans x in [-sx/2, sx/2] and
+            // z in [-sz/2, sz/2] with heights along y; a quarter turn about x puts its y
+            // on our z. Two rows (the robot is planar), lateral width as the box.
+            let n = heights.len();
+            let sx = (n - 1) as f64 * spacing;
+            let grid = Array2::from_fn(2, n, |_, j| heights[j] as f32);
+            let shape = SharedShape::heightfield_with_flags(
+                grid,
+                Vector::new(sx as f32, 1.0, 10.0),
+                HeightFieldFlags::FIX_INTERNAL_EDGES,
+            );
+            let ground = &mut world.colliders[self.ground_collider];
+            ground.set_shape(shape);
+            // The ground body sits at z = -0.5 (the box's centre).
+            ground.set_translation_wrt_parent(Vector::new((start_x + sx / 2.0) as f32, 0.0, 0.5));
+            ground.set_rotation_wrt_parent(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0));
+        }
+        if conditions.friction_scale != 1.0 {
+            let mu = (self.config.friction * conditions.friction_scale) as f32;
+            for (_, c) in world.colliders.iter_mut() {
+                c.set_friction(mu);
             }
         }
-        Episode {
+        for ((link, &scale), &body) in self.robot.links.iter().zip(&conditions.mass_scale).zip(&self.link_bodies) {
+            if scale != 1.0 {
+                let collider = world.bodies[body].colliders()[0];
+                world.colliders[collider].set_mass((link.mass * scale) as f32);
+            }
+        }
+        let kp: [f64; 6] = std::array::from_fn(|i| self.config.kp * conditions.kp_scale[i]);
+        let mut episode = Episode {
             sim: self,
             world,
             pipeline: PhysicsPipeline::new(),
@@ -206,8 +238,29 @@ impl BipedSim {
             soft_bodies: SoftBodySet::new(),
             gravity: Vector::new(0.0, 0.0, -9.81),
             targets: [0.0; 6],
+            kp,
+        };
+        if conditions.kp_scale != [1.0; 6] {
+            for i in 0..6 {
+                episode.set_motor(i, 0.0);
+            }
         }
+        if let Some(offsets) = conditions.start_pose {
+            episode.perturb_start_pose(&offsets);
+        }
+        episode
     }
+}
+
+/// World corners `(x, z)` of a link's box in the side view.
+pub fn corners(pose: &LinkPose, half: [f64; 3], center: [f64; 3]) -> [(f32, f32); 4] {
+    let (s, c) = pose.pitch.sin_cos();
+    let (hx, hz) = (half[0] as f32, half[2] as f32);
+    let (cx, cz) = (center[0] as f32, center[2] as f32);
+    [(-hx, -hz), (hx, -hz), (hx, hz), (-hx, hz)].map(|(px, pz)| {
+        let (lx, lz) = (cx + px, cz + pz);
+        (pose.x + c * lx - s * lz, pose.z + s * lx + c * lz)
+    })
 }
 
 /// Rotation of a body about -y, from its quaternion (the body only rotates about y).
@@ -250,19 +303,68 @@ impl Episode<'_> {
 
     /// Sets the servo target of every joint (rad; clamped to the joint's range).
     pub fn set_targets(&mut self, targets: &[f64; 6]) {
-        let (kp, kd) = (self.sim.config.kp as f32, self.sim.config.kd as f32);
-        for (i, (&h, j)) in self.sim.joint_handles.iter().zip(&self.sim.robot.joints).enumerate() {
+        for (i, j) in self.sim.robot.joints.iter().enumerate() {
             let t = targets[i].clamp(j.lower, j.upper);
-            if t == self.targets[i] {
-                continue;
-            }
-            self.targets[i] = t;
-            if let Some((mb, link)) = self.world.multibody_joints.get_mut(h)
-                && let Some(l) = mb.link_mut(link)
-            {
-                l.joint.data.set_motor_position(JointAxis::AngX, t as f32, kp, kd);
+            if t != self.targets[i] {
+                self.set_motor(i, t);
             }
         }
+    }
+
+    /// Points joint `i`'s servo at `target` with this episode's stiffness.
+    fn set_motor(&mut self, i: usize, target: f64) {
+        self.targets[i] = target;
+        let (kp, kd) = (self.kp[i] as f32, self.sim.config.kd as f32);
+        if let Some((mb, link)) = self.world.multibody_joints.get_mut(self.sim.joint_handles[i])
+            && let Some(l) = mb.link_mut(link)
+        {
+            l.joint.data.set_motor_position(JointAxis::AngX, target as f32, kp, kd);
+        }
+    }
+
+    /// The servo stiffness of each joint in this episode (N m / rad).
+    pub fn kp(&self) -> &[f64; 6] {
+        &self.kp
+    }
+
+    /// Offsets the six joint angles and the torso pitch (`offsets[6]`, about -y) of the
+    /// start pose, then moves the robot vertically so that its lowest point is where it
+    /// was: a perturbed pose that starts neither buried in the ground nor dropped.
+    fn perturb_start_pose(&mut self, offsets: &[f64; 7]) {
+        let lowest = |e: &Episode<'_>| {
+            (0..e.sim.robot.links.len())
+                .flat_map(|i| {
+                    let link = &e.sim.robot.links[i];
+                    corners(&e.link_pose(i), link.half_extents, link.box_center)
+                })
+                .map(|(_, z)| z)
+                .fold(f32::INFINITY, f32::min)
+        };
+        let before = lowest(self);
+        let sim = self.sim;
+        let w = &mut self.world;
+        for (i, &h) in sim.joint_handles.iter().enumerate() {
+            // The revolute axes turn about -y, like the pitch.
+            let sign = sim.robot.joints[i].axis[1].signum() as f32;
+            if let Some((mb, link)) = w.multibody_joints.get_mut(h)
+                && let Some(l) = mb.link_mut(link)
+            {
+                l.joint.apply_displacement(&[-sign * offsets[i] as f32]);
+            }
+        }
+        let lift = |w: &mut World, dz: f32, dpitch: f32| {
+            if let Some((mb, link)) = w.multibody_joints.get_mut(sim.root_joint) {
+                if let Some(l) = mb.link_mut(link) {
+                    // Free coordinates of the root joint: x, z, then the rotation about +y.
+                    l.joint.apply_displacement(&[0.0, dz, dpitch]);
+                }
+                mb.forward_kinematics(&w.bodies, false);
+                mb.update_rigid_bodies(&mut w.bodies, true);
+            }
+        };
+        lift(w, 0.0, -offsets[6] as f32);
+        let after = lowest(self);
+        lift(&mut self.world, before - after, 0.0);
     }
 
     /// The last commanded targets (rad).

@@ -3,7 +3,7 @@
 use neatwalk_shared::biped::BipedConfig;
 use neatwalk_shared::{Network, Task};
 use neatwalk_worker::bench::evolved_sized_genome;
-use neatwalk_worker::controller::{HoldController, RandomController};
+use neatwalk_worker::controller::HoldController;
 use neatwalk_worker::episode::{EpisodeOptions, Trajectory, run_episode};
 use neatwalk_worker::replay::write_gif;
 use neatwalk_worker::robot::RobotModel;
@@ -52,15 +52,19 @@ fn without_torque_it_falls_and_the_episode_ends() {
 #[test]
 fn the_same_seed_gives_the_same_trajectory() {
     let mut config = BipedConfig::default();
-    config.perturbation.push_rate_hz = 1.0;
+    config.perturbation.push_rate_hz = 2.0;
+    config.perturbation.push_impulse = 5.0;
     config.perturbation.ground_roughness = 0.03;
+    config.perturbation.mass_scale = [0.9, 1.1];
+    config.perturbation.sensor_noise = 0.01;
     let s = sim(config);
-    let run = |seed| run_episode(&s, &mut RandomController::new(3, 20), seed, EpisodeOptions::default());
+    let run = |seed| run_episode(&s, &mut HoldController([0.0; 6]), seed, EpisodeOptions::default());
     assert_eq!(hash(&run(5)), hash(&run(5)));
-    assert_ne!(hash(&run(5)), hash(&run(6)), "another seed: other pushes and ground");
+    assert_ne!(hash(&run(5)), hash(&run(6)), "another seed: other pushes, masses and ground");
+    assert_ne!(run(5).ground, run(6).ground);
     // A clone of the simulator (what each worker thread gets) agrees too.
     let clone = s.clone();
-    let t = run_episode(&clone, &mut RandomController::new(3, 20), 5, EpisodeOptions::default());
+    let t = run_episode(&clone, &mut HoldController([0.0; 6]), 5, EpisodeOptions::default());
     assert_eq!(hash(&t), hash(&run(5)));
 }
 

@@ -2,7 +2,7 @@
 //! size limits, and a clean shutdown.
 
 use crate::auth::{Role, Tokens};
-use crate::service::Coordinator;
+use crate::rpc::Coordinator;
 use crate::store::Store;
 use neatwalk_proto::v1::experiment_service_server::ExperimentServiceServer;
 use neatwalk_proto::v1::worker_service_server::WorkerServiceServer;
@@ -43,7 +43,11 @@ pub async fn serve(
 ) -> anyhow::Result<()> {
     let store = Store::open(&options.data_dir)?;
     let coordinator = Coordinator::open(store, neatwalk_worker::registry::determinism_domain(), options.lease)?;
-    coordinator.spawn_ticker();
+    // The ticker stops with the server.
+    let (stopped, stop) = tokio::sync::oneshot::channel::<()>();
+    coordinator.spawn_ticker(async move {
+        let _ = stop.await;
+    });
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<ExperimentServiceServer<Coordinator>>().await;
     health_reporter.set_serving::<WorkerServiceServer<Coordinator>>().await;
@@ -77,5 +81,6 @@ pub async fn serve(
         .add_service(experiments)
         .serve_with_incoming_shutdown(incoming(listener), shutdown)
         .await?;
+    drop(stopped);
     Ok(())
 }

@@ -1,0 +1,537 @@
+//! Every policy of the core, driven with a fake clock and fake workers.
+
+use super::*;
+use crate::neat::Population;
+use neatwalk_shared::{Network, Task};
+
+const XOR: &str = "[experiment]\ntask = \"xor\"\nseed = 5\n[budget]\ngenerations = 6\n\
+                   [neat]\npreset = \"canonical\"\npopulation_size = 30\n";
+
+fn experiment(extra: &str) -> Experiment {
+    Experiment::parse(&format!("{XOR}{extra}")).unwrap()
+}
+
+fn ms(n: u64) -> Duration {
+    Duration::from_millis(n)
+}
+
+/// How a fake worker behaves.
+#[derive(Clone, Copy, PartialEq, Debug)]
+enum Policy {
+    /// Answers every lease at once, correctly.
+    Honest,
+    /// Takes leases and never answers nor heartbeats.
+    Hoard,
+    /// Answers every job with a failure.
+    FailAll,
+    /// Answers with a wrong fitness.
+    Lie,
+    /// Answers correctly, but only after this many ticks (heartbeating meanwhile).
+    Slow(u32),
+}
+
+/// The honest answer to a job: XOR's fitness, plus a seed-dependent part when `noisy`,
+/// so that episodes differ.
+fn honest(job: &Job, noisy: bool) -> Evaluation {
+    let task = neatwalk_shared::xor::Xor { output_activation: neatwalk_shared::Activation::SteepSigmoid };
+    let mut net = Network::compile(&job.genome).unwrap();
+    let mut e = task.evaluate(&mut net, job.seed);
+    if noisy {
+        e.fitness += (job.seed % 1000) as f64 * 1e-4;
+    }
+    e
+}
+
+struct Fake {
+    policy: Policy,
+    held: Vec<(Assignment, u32)>,
+    alive: bool,
+}
+
+/// A core with fake workers on a fake clock.
+struct Harness {
+    core: Core,
+    now: Instant,
+    workers: BTreeMap<ConnId, Fake>,
+    closed: Vec<(ConnId, String)>,
+    cancels: Vec<(ConnId, u64)>,
+    writes: Vec<StoreWrite>,
+    noisy: bool,
+}
+
+impl Harness {
+    fn new(lease_ms: u64) -> Harness {
+        let core = Core::new(CoreConfig { domain: "d".into(), lease: ms(lease_ms) });
+        Harness {
+            core,
+            now: Instant::now(),
+            workers: BTreeMap::new(),
+            closed: Vec::new(),
+            cancels: Vec::new(),
+            writes: Vec::new(),
+            noisy: false,
+        }
+    }
+
+    fn connect(&mut self, conn: ConnId, name: &str, policy: Policy) -> Result<(), Refusal> {
+        let hello =
+            Hello { name: name.into(), identity: name.into(), tasks: vec!["xor".into()], domain: "d".into(), slots: 1 };
+        self.core.hello(conn, hello, self.now)?;
+        self.workers.insert(conn, Fake { policy, held: Vec::new(), alive: true });
+        self.core.credit(conn, 2, self.now);
+        self.collect();
+        Ok(())
+    }
+
+    /// Lets the next leases of `id` hold several jobs (as after a few measured batches).
+    fn big_batches(&mut self, id: &str) {
+        self.core.runs.get_mut(id).unwrap().seconds_per_job = Some(1e-3);
+    }
+
+    fn submit(&mut self, experiment: Experiment) -> String {
+        let id = self.core.reserve_experiment_id();
+        let population = experiment.first_population();
+        self.core.start(&id, experiment, population, 0, self.now);
+        self.collect();
+        id
+    }
+
+    /// Moves the core's effects to the fake workers and the logs.
+    fn collect(&mut self) {
+        for e in self.core.take_effects() {
+            match e {
+                Effect::Send(conn, ToWorker::Assignment(a)) => {
+                    if let Some(w) = self.workers.get_mut(&conn).filter(|w| w.alive) {
+                        w.held.push((a, 0));
+                    }
+                }
+                Effect::Send(conn, ToWorker::Cancel(id)) => {
+                    self.cancels.push((conn, id));
+                    if let Some(w) = self.workers.get_mut(&conn) {
+                        w.held.retain(|(a, _)| a.lease_id != id);
+                    }
+                }
+                Effect::Close(conn, reason) => {
+                    self.closed.push((conn, reason));
+                    if let Some(w) = self.workers.get_mut(&conn) {
+                        w.alive = false;
+                    }
+                }
+                Effect::Persist(w) => self.writes.push(w),
+                Effect::Publish(..) => {}
+            }
+        }
+    }
+
+    /// One round: every worker acts on what it holds, then 10 ms pass.
+    fn step(&mut self) {
+        let conns: Vec<ConnId> = self.workers.keys().copied().collect();
+        for conn in conns {
+            let w = self.workers.get_mut(&conn).unwrap();
+            if !w.alive {
+                continue;
+            }
+            let policy = w.policy;
+            let mut answer = Vec::new();
+            let mut beat = Vec::new();
+            let mut fresh = 0;
+            for (a, age) in &mut w.held {
+                *age += 1;
+                match policy {
+                    // A hoarder asks for more work as soon as it has some.
+                    Policy::Hoard if *age == 1 => fresh += 1,
+                    Policy::Hoard => {}
+                    Policy::Slow(n) if *age < n => beat.push(a.lease_id),
+                    _ => answer.push(a.clone()),
+                }
+            }
+            w.held.retain(|(a, _)| !answer.iter().any(|b| b.lease_id == a.lease_id));
+            if !beat.is_empty() {
+                self.core.heartbeat(conn, &beat, self.now);
+            }
+            if fresh > 0 {
+                self.core.credit(conn, fresh, self.now);
+                self.collect();
+            }
+            for a in answer {
+                let noisy = self.noisy;
+                let results = a
+                    .jobs
+                    .iter()
+                    .map(|j| JobResult {
+                        key: j.key,
+                        outcome: match policy {
+                            Policy::FailAll => Err("broken".into()),
+                            Policy::Lie => Ok(Evaluation::new(999.0, true)),
+                            _ => Ok(honest(j, noisy)),
+                        },
+                    })
+                    .collect();
+                self.core.result(conn, LeaseResult { lease_id: a.lease_id, results }, self.now);
+                self.core.credit(conn, 1, self.now);
+                self.collect();
+            }
+        }
+        self.now += ms(10);
+        self.core.tick(self.now);
+        self.collect();
+    }
+
+    fn run(&self, id: &str) -> &Run {
+        self.core.run(id).unwrap()
+    }
+
+    /// Steps until the run ends (or panics after `max` steps).
+    fn finish(&mut self, id: &str, max: usize) {
+        for _ in 0..max {
+            if self.run(id).state != RunState::Running {
+                return;
+            }
+            self.step();
+        }
+        panic!("the run did not finish in {max} steps: {:?}", self.run(id).history.len());
+    }
+
+    /// What must not change: each generation's best fitness and best genome.
+    fn outcome(&self, id: &str) -> Vec<(u64, u64, u64)> {
+        self.run(id).history.iter().map(|r| (r.generation, r.max_fitness.to_bits(), r.best_genome_id)).collect()
+    }
+
+    fn penalties(&self) -> u64 {
+        self.core.status().counters.penalties
+    }
+}
+
+/// The run the engine makes on its own, without any worker.
+fn engine_outcome(experiment: &Experiment) -> Vec<(u64, u64, u64)> {
+    let mut p: Population = experiment.first_population();
+    let task = neatwalk_shared::xor::Xor { output_activation: neatwalk_shared::Activation::SteepSigmoid };
+    let mut out = Vec::new();
+    for _ in 0..experiment.budget.generations.unwrap() {
+        crate::local::evaluate_generation(&mut p, &task, 1);
+        let s = p.advance().unwrap();
+        out.push((s.generation, s.max_fitness.to_bits(), s.best_id));
+    }
+    out
+}
+
+fn clean(workers: usize) -> Vec<(u64, u64, u64)> {
+    let mut h = Harness::new(500);
+    for c in 0..workers as u64 {
+        h.connect(c + 1, &format!("w{c}"), Policy::Honest).unwrap();
+    }
+    let id = h.submit(experiment(""));
+    h.finish(&id, 10_000);
+    assert_eq!(h.run(&id).state, RunState::Finished);
+    h.outcome(&id)
+}
+
+#[test]
+fn the_core_makes_the_engines_run_whatever_the_number_of_workers() {
+    let reference = engine_outcome(&experiment(""));
+    assert_eq!(reference.len(), 6);
+    assert_eq!(clean(1), reference);
+    assert_eq!(clean(3), reference);
+}
+
+#[test]
+fn a_hoarder_is_benched_and_the_run_finishes_unchanged() {
+    let mut h = Harness::new(200);
+    h.connect(1, "hoarder", Policy::Hoard).unwrap();
+    h.connect(2, "honest", Policy::Honest).unwrap();
+    let id = h.submit(experiment(""));
+    h.finish(&id, 10_000);
+    assert_eq!(h.outcome(&id), engine_outcome(&experiment("")));
+    assert_eq!(h.penalties(), 0, "lost batches count against no genome");
+    assert!(h.core.status().benched["hoarder"].contains("leases in a row expired"));
+    assert!(h.closed.iter().any(|(c, r)| *c == 1 && r.starts_with("benched")));
+    // Benched by identity: a new stream under the same name is refused.
+    assert!(matches!(h.connect(3, "hoarder", Policy::Honest), Err(Refusal::Benched(_))));
+}
+
+#[test]
+fn a_worker_that_fails_everything_changes_nothing_and_is_benched() {
+    let mut h = Harness::new(500);
+    h.connect(1, "broken", Policy::FailAll).unwrap();
+    h.connect(2, "honest", Policy::Honest).unwrap();
+    let id = h.submit(experiment(""));
+    h.finish(&id, 10_000);
+    assert_eq!(h.outcome(&id), engine_outcome(&experiment("")));
+    assert_eq!(h.penalties(), 0, "one worker's failures never penalise a genome");
+    assert!(h.core.status().benched["broken"].contains("failures"));
+}
+
+#[test]
+fn a_genome_gets_the_penalty_only_after_failing_on_distinct_workers() {
+    // Three workers that all fail: each job fails on 3 distinct workers, then ends.
+    let mut h = Harness::new(500);
+    for c in 1..=3 {
+        h.connect(c, &format!("broken-{c}"), Policy::FailAll).unwrap();
+    }
+    let id = h.submit(experiment(""));
+    h.finish(&id, 10_000);
+    assert_eq!(h.penalties(), 30 * 6, "every job of every generation");
+    let fails = h.core.workers.record("broken-1").failed;
+    assert!(fails > 0);
+    // One worker only: a job that fails on it fails on every worker there is.
+    let mut h = Harness::new(500);
+    h.connect(1, "alone", Policy::FailAll).unwrap();
+    let id = h.submit(experiment(""));
+    h.finish(&id, 10_000);
+    assert_eq!(h.penalties(), 30 * 6);
+}
+
+#[test]
+fn results_for_another_workers_lease_are_refused_and_their_sender_benched() {
+    let mut h = Harness::new(10_000);
+    h.connect(1, "victim", Policy::Slow(1000)).unwrap();
+    h.connect(2, "thief", Policy::Honest).unwrap();
+    let id = h.submit(experiment(""));
+    let (lease, jobs) = {
+        let w = &h.workers[&1];
+        (w.held[0].0.lease_id, w.held[0].0.jobs.clone())
+    };
+    let forged = jobs.iter().map(|j| JobResult { key: j.key, outcome: Ok(Evaluation::new(777.0, true)) }).collect();
+    h.core.result(2, LeaseResult { lease_id: lease, results: forged }, h.now);
+    h.collect();
+    assert!(h.core.status().benched["thief"].contains("another worker holds"));
+    assert!(h.run(&id).accepted.values().all(|e| e.fitness != 777.0), "nothing forged was accepted");
+    // The victim still holds its lease and finishes the run honestly.
+    h.workers.get_mut(&1).unwrap().policy = Policy::Honest;
+    h.finish(&id, 10_000);
+    assert_eq!(h.outcome(&id), engine_outcome(&experiment("")));
+}
+
+#[test]
+fn a_result_larger_than_its_lease_is_refused_and_unknown_jobs_ignored() {
+    let mut h = Harness::new(10_000);
+    let id = h.submit(experiment(""));
+    h.big_batches(&id);
+    h.connect(1, "flooder", Policy::Slow(1000)).unwrap();
+    h.connect(2, "bystander", Policy::Slow(1000)).unwrap();
+    let a = h.workers[&1].held[0].0.clone();
+    assert!(a.jobs.len() > 1);
+    let mut results: Vec<JobResult> =
+        a.jobs.iter().map(|j| JobResult { key: j.key, outcome: Ok(honest(j, false)) }).collect();
+    // A job that is not in the lease is ignored; the others are accepted.
+    let other = JobKey { genome_id: 10_000, episode: 0 };
+    results[0] = JobResult { key: other, outcome: Ok(Evaluation::new(5.0, false)) };
+    let accepted_before = h.run(&id).accepted.len();
+    h.core.result(1, LeaseResult { lease_id: a.lease_id, results: results.clone() }, h.now);
+    h.collect();
+    assert_eq!(h.run(&id).accepted.len(), accepted_before + a.jobs.len() - 1);
+    // The next lease answered with more results than it has jobs: benched.
+    h.core.credit(1, 1, h.now);
+    h.collect();
+    let b = h.workers[&1].held.last().unwrap().0.clone();
+    let mut flood: Vec<JobResult> =
+        b.jobs.iter().map(|j| JobResult { key: j.key, outcome: Ok(honest(j, false)) }).collect();
+    flood.extend((0..600).map(|g| JobResult { key: JobKey { genome_id: g, episode: 0 }, outcome: Err("x".into()) }));
+    h.core.result(1, LeaseResult { lease_id: b.lease_id, results: flood }, h.now);
+    h.collect();
+    assert!(h.core.status().benched["flooder"].contains("results for a lease of"));
+}
+
+#[test]
+fn a_late_answer_after_expiry_is_still_the_answer_and_the_generation_closes() {
+    // A worker that goes quiet past its lease (no heartbeat), and nobody else.
+    let mut h = Harness::new(50);
+    h.connect(1, "late", Policy::Slow(u32::MAX)).unwrap();
+    let id = h.submit(experiment(""));
+    let held: Vec<Assignment> = h.workers[&1].held.iter().map(|(a, _)| a.clone()).collect();
+    // No heartbeat: silence the worker for 70 ms.
+    h.workers.get_mut(&1).unwrap().held.clear();
+    h.now += ms(70);
+    h.core.tick(h.now);
+    h.collect();
+    assert_eq!(h.core.status().counters.leases_expired, 2);
+    assert_eq!(h.core.status().leases, 0);
+    // Its late answers are accepted: the jobs were still open.
+    let before = h.run(&id).accepted.len();
+    for a in &held {
+        let results = a.jobs.iter().map(|j| JobResult { key: j.key, outcome: Ok(honest(j, false)) }).collect();
+        h.core.result(1, LeaseResult { lease_id: a.lease_id, results }, h.now);
+    }
+    h.collect();
+    assert_eq!(h.run(&id).accepted.len(), before + 2);
+    assert_eq!(h.penalties(), 0);
+    h.workers.get_mut(&1).unwrap().policy = Policy::Honest;
+    h.core.credit(1, 2, h.now);
+    h.collect();
+    h.finish(&id, 10_000);
+    assert_eq!(h.outcome(&id), engine_outcome(&experiment("")));
+}
+
+#[test]
+fn a_lone_mute_worker_is_benched_and_penalises_nothing() {
+    let mut h = Harness::new(50);
+    h.connect(1, "mute", Policy::Hoard).unwrap();
+    let id = h.submit(experiment(""));
+    for _ in 0..100 {
+        h.step();
+    }
+    assert!(h.core.status().benched["mute"].contains("expired"));
+    assert_eq!(h.penalties(), 0, "a stopped worker blames no genome");
+    assert_eq!(h.run(&id).queue.len(), 30, "every job waits for a worker");
+}
+
+#[test]
+fn a_genome_that_kills_every_worker_ends_with_the_penalty_and_the_generation_closes() {
+    // Each worker process crashes as soon as it has work: its stream closes with its
+    // single-job leases. Restarted (a new identity each time), the jobs fail on three
+    // distinct workers, take the penalty, and the generation closes on a disconnect.
+    let mut h = Harness::new(10_000);
+    let id = h.submit(experiment(""));
+    for k in 0..200u64 {
+        h.connect(k + 1, &format!("crasher-{k}"), Policy::Slow(u32::MAX)).unwrap();
+        h.core.disconnect(k + 1, h.now);
+        h.workers.get_mut(&(k + 1)).unwrap().alive = false;
+        h.collect();
+        if !h.run(&id).history.is_empty() {
+            break;
+        }
+    }
+    assert_eq!(h.run(&id).history.len(), 1, "generation 0 closed");
+    assert_eq!(h.penalties(), 30);
+}
+
+#[test]
+fn a_worker_that_heartbeats_but_never_answers_is_overtaken_by_speculation() {
+    let mut h = Harness::new(100);
+    h.connect(1, "stuck", Policy::Slow(u32::MAX)).unwrap();
+    h.connect(2, "honest", Policy::Honest).unwrap();
+    let id = h.submit(experiment(""));
+    h.finish(&id, 10_000);
+    assert_eq!(h.outcome(&id), engine_outcome(&experiment("")));
+    assert_eq!(h.penalties(), 0);
+}
+
+#[test]
+fn a_lying_worker_is_quarantined_when_its_answer_differs() {
+    let mut h = Harness::new(10_000);
+    h.connect(1, "honest", Policy::Honest).unwrap();
+    let id = h.submit(experiment(""));
+    h.step();
+    // The liar connects without credit, so it gets only what speculation would give it:
+    // a copy of a job another worker has answered.
+    let hello =
+        Hello { name: "liar".into(), identity: "liar".into(), tasks: vec!["xor".into()], domain: "d".into(), slots: 1 };
+    h.core.hello(2, hello, h.now).unwrap();
+    h.workers.insert(2, Fake { policy: Policy::Lie, held: Vec::new(), alive: true });
+    h.core.workers.get_mut(2).unwrap().credit = 1;
+    let answered: Vec<JobKey> = h.run(&id).accepted.keys().copied().take(1).collect();
+    h.core.send_lease(2, &id, answered, true, h.now);
+    h.collect();
+    let (copy, _) = h.workers.get_mut(&2).unwrap().held.pop().unwrap();
+    let lie = copy.jobs.iter().map(|j| JobResult { key: j.key, outcome: Ok(Evaluation::new(999.0, true)) }).collect();
+    h.core.result(2, LeaseResult { lease_id: copy.lease_id, results: lie }, h.now);
+    h.collect();
+    assert!(h.core.status().benched["liar"].contains("differs from an accepted one"));
+    h.finish(&id, 10_000);
+    assert_eq!(h.outcome(&id), engine_outcome(&experiment("")));
+}
+
+#[test]
+fn cancelling_tells_the_workers_to_forget_their_leases() {
+    let mut h = Harness::new(10_000);
+    h.connect(1, "slow", Policy::Slow(1000)).unwrap();
+    let id = h.submit(experiment(""));
+    let held: Vec<u64> = h.workers[&1].held.iter().map(|(a, _)| a.lease_id).collect();
+    assert!(!held.is_empty());
+    h.core.cancel(&id, h.now).unwrap();
+    h.collect();
+    let cancelled: Vec<u64> = h.cancels.iter().map(|(_, l)| *l).collect();
+    assert_eq!(cancelled, held);
+    assert_eq!(h.run(&id).state, RunState::Cancelled);
+    assert!(h.writes.contains(&StoreWrite::SetState { id: id.clone(), state: RunState::Cancelled }));
+    assert_eq!(h.core.status().leases, 0);
+}
+
+#[test]
+fn heartbeats_keep_a_slow_lease_alive_and_an_idle_worker_copies_it() {
+    let mut h = Harness::new(100);
+    h.connect(1, "slow", Policy::Slow(40)).unwrap();
+    let id = h.submit(experiment(""));
+    for _ in 0..30 {
+        h.step();
+    }
+    assert_eq!(h.core.status().counters.leases_expired, 0, "heartbeats renewed them");
+    // An idle honest worker joins: it gets copies of the slow leases and the run ends.
+    h.connect(2, "fast", Policy::Honest).unwrap();
+    h.finish(&id, 10_000);
+    assert_eq!(h.outcome(&id), engine_outcome(&experiment("")));
+}
+
+#[test]
+fn a_lost_batch_is_sent_again_one_job_per_lease_and_penalises_nothing() {
+    let mut h = Harness::new(10_000);
+    let id = h.submit(experiment(""));
+    h.big_batches(&id);
+    h.connect(1, "doomed", Policy::Slow(u32::MAX)).unwrap();
+    h.connect(2, "other", Policy::Slow(u32::MAX)).unwrap();
+    let lost: Vec<JobKey> = h.workers[&1].held.iter().flat_map(|(a, _)| a.jobs.iter().map(|j| j.key)).collect();
+    assert!(lost.len() > 1);
+    h.core.disconnect(1, h.now);
+    h.workers.get_mut(&1).unwrap().alive = false;
+    h.collect();
+    assert_eq!(h.penalties(), 0);
+    // The suspects go out alone.
+    h.connect(3, "new", Policy::Slow(u32::MAX)).unwrap();
+    let leases: Vec<usize> = h.workers[&3].held.iter().map(|(a, _)| a.jobs.len()).collect();
+    assert_eq!(leases, vec![1, 1]);
+    for c in [2, 3] {
+        h.workers.get_mut(&c).unwrap().policy = Policy::Honest;
+    }
+    h.finish(&id, 10_000);
+    assert_eq!(h.outcome(&id), engine_outcome(&experiment("")));
+}
+
+#[test]
+fn episodes_are_separate_jobs_with_their_own_seeds_and_aggregate_in_order() {
+    let exp = |extra: &str| experiment(&format!("[evaluation]\nepisodes = 3\naggregate = \"min\"\n{extra}"));
+    let outcome = |workers: u64| {
+        let mut h = Harness::new(500);
+        h.noisy = true;
+        for c in 1..=workers {
+            h.connect(c, &format!("w{c}"), Policy::Honest).unwrap();
+        }
+        let id = h.submit(exp(""));
+        // The first leases carry distinct seeds for the episodes of one genome.
+        let jobs: Vec<Job> = h.workers.values().flat_map(|w| w.held.iter().flat_map(|(a, _)| a.jobs.clone())).collect();
+        let g = jobs[0].key.genome_id;
+        let seeds: std::collections::BTreeSet<u64> =
+            jobs.iter().filter(|j| j.key.genome_id == g).map(|j| j.seed).collect();
+        assert_eq!(seeds.len(), jobs.iter().filter(|j| j.key.genome_id == g).count());
+        h.finish(&id, 20_000);
+        let best = h.run(&id).history[0].best_metrics.clone();
+        (h.outcome(&id), best)
+    };
+    let (one, metrics) = outcome(1);
+    assert_eq!(outcome(3).0, one, "the same for any worker count");
+    assert_eq!(metrics["episodes"], 3.0);
+    // The min of three noisy episodes is not the single-episode fitness.
+    assert_ne!(one, engine_outcome(&experiment("")));
+}
+
+#[test]
+fn a_bench_survives_in_the_store_writes() {
+    let mut h = Harness::new(50);
+    h.connect(1, "hoarder", Policy::Hoard).unwrap();
+    let _ = h.submit(experiment(""));
+    for _ in 0..100 {
+        h.step();
+    }
+    assert!(h.writes.iter().any(|w| matches!(w, StoreWrite::Bench { identity, .. } if identity == "hoarder")));
+    // A new core restored with that bench refuses the identity.
+    let mut c = Core::new(CoreConfig { domain: "d".into(), lease: ms(50) });
+    c.restore_bench("hoarder", "earlier");
+    let hello = Hello { name: "x".into(), identity: "hoarder".into(), tasks: vec![], domain: "d".into(), slots: 1 };
+    assert_eq!(c.hello(1, hello, h.now), Err(Refusal::Benched("earlier".into())));
+}
+
+#[test]
+fn a_worker_of_another_domain_is_refused() {
+    let mut c = Core::new(CoreConfig { domain: "d".into(), lease: ms(50) });
+    let hello = Hello { name: "x".into(), identity: "x".into(), tasks: vec![], domain: "e".into(), slots: 1 };
+    assert!(matches!(c.hello(1, hello, Instant::now()), Err(Refusal::Domain { .. })));
+}

@@ -1,0 +1,212 @@
+//! What makes one episode differ from another: the ground under the robot and the
+//! domain randomisation of `[task.perturbation]`, all drawn from the episode seed.
+//!
+//! Every kind of randomness has its own stream derived from the episode seed, so turning
+//! one kind on never changes what another draws. The ground heights come first from the
+//! episode's main stream, which the pushes then continue (as they always have: a flat
+//! episode with pushes is the same as before any of this existed).
+
+use neatwalk_shared::biped::{BipedConfig, JOINT_NAMES};
+use neatwalk_shared::seed::splitmix64;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Salt of the stream that draws friction, masses, servo strengths and the start pose.
+const BODY_STREAM: u64 = 0x626f_6479_5f64_6f6d; // "body_dom"
+/// Salt of the sensor-noise stream.
+const NOISE_STREAM: u64 = 0x7365_6e73_6f72_735f; // "sensors_"
+
+/// The ground of one episode.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum Ground {
+    /// The flat plane `z = 0`.
+    #[default]
+    Flat,
+    /// One continuous, piecewise-linear ground: vertex `i` at `x = start_x + i * spacing`
+    /// has height `heights[i]` (m). Built as a single rapier height field with its
+    /// internal-edge fix, so nothing catches on the joins between cells.
+    Profile { start_x: f64, spacing: f64, heights: Vec<f64> },
+}
+
+impl Ground {
+    /// The ground's height at `x` (m); beyond the profile's ends, its end heights.
+    pub fn height_at(&self, x: f64) -> f64 {
+        match self {
+            Ground::Flat => 0.0,
+            Ground::Profile { start_x, spacing, heights } => {
+                let u = ((x - start_x) / spacing).max(0.0);
+                let i = (u.floor() as usize).min(heights.len() - 1);
+                if i + 1 >= heights.len() {
+                    return heights[heights.len() - 1];
+                }
+                let t = u - i as f64;
+                heights[i] + t * (heights[i + 1] - heights[i])
+            }
+        }
+    }
+
+    /// The profile's vertices `(x, z)`, for drawing; empty when flat.
+    pub fn vertices(&self) -> Vec<(f64, f64)> {
+        match self {
+            Ground::Flat => Vec::new(),
+            Ground::Profile { start_x, spacing, heights } => {
+                heights.iter().enumerate().map(|(i, &h)| (start_x + i as f64 * spacing, h)).collect()
+            }
+        }
+    }
+}
+
+/// Everything drawn once at the start of an episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeConditions {
+    pub ground: Ground,
+    /// Factor on the friction of every contact.
+    pub friction_scale: f64,
+    /// Factor on each link's mass, in `robot.links` order.
+    pub mass_scale: Vec<f64>,
+    /// Factor on each joint's servo stiffness, in [`JOINT_NAMES`] order.
+    pub kp_scale: [f64; 6],
+    /// Offsets of the six joint angles and, last, the torso pitch (rad); `None`: the
+    /// nominal start pose.
+    pub start_pose: Option<[f64; 7]>,
+}
+
+impl EpisodeConditions {
+    /// The nominal episode: flat ground, every factor 1, the nominal start pose.
+    pub fn nominal(links: usize) -> EpisodeConditions {
+        EpisodeConditions {
+            ground: Ground::Flat,
+            friction_scale: 1.0,
+            mass_scale: vec![1.0; links],
+            kp_scale: [1.0; 6],
+            start_pose: None,
+        }
+    }
+
+    /// Draws the conditions of the episode with this seed. `main` is the episode's main
+    /// stream (seeded with the episode seed): the ground heights are drawn from it first.
+    pub fn draw(config: &BipedConfig, links: usize, main: &mut ChaCha8Rng, seed: u64) -> EpisodeConditions {
+        let p = &config.perturbation;
+        let mut c = EpisodeConditions::nominal(links);
+        if p.ground_roughness > 0.0 {
+            // Vertices from 1 m behind the start to well past the farthest a robot can go.
+            let start_x = -1.0;
+            let length = 2.0 + 3.0 * config.episode_seconds;
+            let n = (length / p.ground_segment).ceil() as usize + 1;
+            let heights = (0..n)
+                .map(|i| {
+                    let x = start_x + i as f64 * p.ground_segment;
+                    // Flat under the feet and for the first half metre.
+                    if x <= 0.5 + 1e-9 { 0.0 } else { main.random_range(-p.ground_roughness..=p.ground_roughness) }
+                })
+                .collect();
+            c.ground = Ground::Profile { start_x, spacing: p.ground_segment, heights };
+        }
+        let mut body = ChaCha8Rng::seed_from_u64(splitmix64(seed ^ BODY_STREAM));
+        let draw = |[lo, hi]: [f64; 2], rng: &mut ChaCha8Rng| if lo < hi { rng.random_range(lo..=hi) } else { lo };
+        c.friction_scale = draw(p.friction_scale, &mut body);
+        for m in &mut c.mass_scale {
+            *m = draw(p.mass_scale, &mut body);
+        }
+        for k in &mut c.kp_scale {
+            *k = draw(p.kp_scale, &mut body);
+        }
+        if p.start_pose > 0.0 {
+            c.start_pose = Some(std::array::from_fn(|_| body.random_range(-p.start_pose..=p.start_pose)));
+        }
+        debug_assert_eq!(c.kp_scale.len(), JOINT_NAMES.len());
+        c
+    }
+}
+
+/// Gaussian sensor noise: its own stream, one draw per body input per control step.
+pub struct SensorNoise {
+    rng: ChaCha8Rng,
+    sigma: f64,
+    /// The second value of the last Box-Muller pair, not yet used.
+    spare: Option<f64>,
+}
+
+impl SensorNoise {
+    /// Noise of standard deviation `sigma` for the episode with this seed (`None` when 0).
+    pub fn new(sigma: f64, seed: u64) -> Option<SensorNoise> {
+        (sigma > 0.0).then(|| SensorNoise {
+            rng: ChaCha8Rng::seed_from_u64(splitmix64(seed ^ NOISE_STREAM)),
+            sigma,
+            spare: None,
+        })
+    }
+
+    /// Adds noise to every value.
+    pub fn apply(&mut self, inputs: &mut [f64]) {
+        for x in inputs {
+            *x += self.sigma * self.standard_normal();
+        }
+    }
+
+    /// A standard normal draw (Box-Muller through libm, so every host draws the same bits).
+    fn standard_normal(&mut self) -> f64 {
+        if let Some(z) = self.spare.take() {
+            return z;
+        }
+        // u1 in (0, 1]: ln(0) never happens.
+        let u1 = 1.0 - self.rng.random::<f64>();
+        let u2: f64 = self.rng.random();
+        let r = libm::sqrt(-2.0 * libm::log(u1));
+        let (s, c) = libm::sincos(2.0 * std::f64::consts::PI * u2);
+        self.spare = Some(r * s);
+        r * c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_draw_the_nominal_episode() {
+        let c = EpisodeConditions::draw(&BipedConfig::default(), 7, &mut ChaCha8Rng::seed_from_u64(3), 3);
+        assert_eq!(c, EpisodeConditions::nominal(7));
+        assert!(SensorNoise::new(0.0, 3).is_none());
+    }
+
+    #[test]
+    fn every_kind_has_its_own_stream_and_stays_in_its_range() {
+        let mut config = BipedConfig::default();
+        config.perturbation.mass_scale = [0.8, 1.2];
+        let masses = EpisodeConditions::draw(&config, 7, &mut ChaCha8Rng::seed_from_u64(5), 5);
+        assert!(masses.mass_scale.iter().all(|m| (0.8..=1.2).contains(m)));
+        assert!(masses.mass_scale.windows(2).any(|w| w[0] != w[1]), "one factor per link");
+        config.perturbation.ground_roughness = 0.01;
+        config.perturbation.kp_scale = [0.5, 1.5];
+        let both = EpisodeConditions::draw(&config, 7, &mut ChaCha8Rng::seed_from_u64(5), 5);
+        // Turning the ground and the servos on does not change the masses drawn.
+        assert_eq!(both.mass_scale, masses.mass_scale);
+        let Ground::Profile { heights, .. } = &both.ground else { panic!("uneven ground") };
+        assert!(heights.iter().all(|h| h.abs() <= 0.01) && heights.iter().any(|&h| h != 0.0));
+        assert!(both.kp_scale.iter().all(|k| (0.5..=1.5).contains(k)));
+        assert_ne!(both, EpisodeConditions::draw(&config, 7, &mut ChaCha8Rng::seed_from_u64(6), 6));
+    }
+
+    #[test]
+    fn the_profile_is_continuous_and_flat_at_the_start() {
+        let g = Ground::Profile { start_x: -1.0, spacing: 0.5, heights: vec![0.0, 0.0, 0.0, 0.0, 0.02, -0.01] };
+        assert_eq!(g.height_at(0.0), 0.0);
+        assert_eq!(g.height_at(0.5), 0.0);
+        assert!((g.height_at(0.75) - 0.01).abs() < 1e-12);
+        assert!((g.height_at(1.0) - 0.02).abs() < 1e-12);
+        assert!((g.height_at(1.25) - 0.005).abs() < 1e-12);
+        assert_eq!(g.height_at(99.0), -0.01);
+        assert_eq!(g.vertices()[4], (1.0, 0.02));
+    }
+
+    #[test]
+    fn sensor_noise_has_the_asked_spread() {
+        let mut n = SensorNoise::new(0.1, 1).unwrap();
+        let mut v = vec![0.0; 20_000];
+        n.apply(&mut v);
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
+        assert!(mean.abs() < 0.005 && (sd - 0.1).abs() < 0.005, "mean {mean}, sd {sd}");
+    }
+}
