@@ -269,6 +269,50 @@ impl Embedded {
     }
 }
 
+/// Runs `genome` on held-out episodes (the experiment [`generalisation::evaluation_experiment`]
+/// builds): on the coordinator at `remote` (address, token) or on an embedded one with
+/// `workers` local workers. Returns the per-episode evaluations, in episode order.
+pub async fn evaluate(
+    source: &str,
+    remote: Option<(&str, &str)>,
+    workers: usize,
+    threads: Option<usize>,
+) -> anyhow::Result<Vec<neatwalk_shared::Evaluation>> {
+    async fn on(client: &mut Client, source: &str) -> anyhow::Result<Vec<neatwalk_shared::Evaluation>> {
+        let id = client.submit(source).await?;
+        let end = client.watch(&id, true).await?;
+        if end.generations_done == 0 {
+            bail!("the evaluation {id} ended without results: {}", end.error);
+        }
+        let best = client.best(&id).await?;
+        let mut episodes: Vec<neatwalk_shared::Evaluation> =
+            best.episodes.into_iter().map(crate::rpc::evaluation_from_proto).collect();
+        if episodes.is_empty() {
+            // One episode: the genome's own evaluation is the episode's.
+            let metrics = best.metrics.into_iter().collect();
+            episodes.push(neatwalk_shared::Evaluation { fitness: best.fitness.unwrap_or(0.0), solved: false, metrics });
+        }
+        Ok(episodes)
+    }
+    match remote {
+        Some((addr, token)) => on(&mut Client::connect(addr, token).await?, source).await,
+        None => {
+            let data = std::env::temp_dir().join(format!("neatwalk-evaluate-{}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&data);
+            let mut cluster = Embedded::start(&data).await?;
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+            let threads = threads.unwrap_or((cores / workers.max(1)).max(1));
+            for i in 0..workers {
+                cluster.spawn_worker(threads, &format!("embedded-{i}"));
+            }
+            let episodes = on(&mut cluster.client().await?, source).await;
+            cluster.shutdown().await;
+            let _ = std::fs::remove_dir_all(&data);
+            episodes
+        }
+    }
+}
+
 /// Reads an experiment file and, with `population`, inlines a `population-final.json` as
 /// its seed population (`[initial_population]`).
 pub fn read_experiment(experiment: &Path, population: Option<&Path>) -> anyhow::Result<String> {

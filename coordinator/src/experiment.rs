@@ -73,6 +73,29 @@ pub struct EvaluationSection {
     pub aggregate: Aggregate,
     /// The quantile taken when `aggregate = "quantile"` (0: the worst, 0.5: the median).
     pub quantile: f64,
+    /// Which seeds the episodes use: `training` (from the experiment seed, generation,
+    /// genome and episode) or `held_out` (episode `k` of every genome uses the `k`-th
+    /// held-out test seed, the set `coordinator evaluate` measures on; never train on it).
+    pub seeds: SeedSet,
+}
+
+/// The seeds of a run's episodes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SeedSet {
+    #[default]
+    Training,
+    HeldOut,
+}
+
+impl EvaluationSection {
+    /// The seed of an episode under this section.
+    pub fn episode_seed(&self, experiment_seed: u64, generation: u64, genome_id: u64, episode: u32) -> u64 {
+        match self.seeds {
+            SeedSet::Training => neatwalk_shared::seed::episode_seed(experiment_seed, generation, genome_id, episode),
+            SeedSet::HeldOut => neatwalk_shared::seed::test_seed(u64::from(episode)),
+        }
+    }
 }
 
 impl Default for EvaluationSection {
@@ -83,6 +106,7 @@ impl Default for EvaluationSection {
             episodes: 1,
             aggregate: Aggregate::Mean,
             quantile: 0.5,
+            seeds: SeedSet::Training,
         }
     }
 }

@@ -6,6 +6,7 @@
 //! | [`sweep`] | a sweep file: a grid of values and seeds, expanded into experiment files |
 //! | [`neat`] | the pure, synchronous NEAT engine (config, mutation, crossover, speciation, reproduction, ask/tell) |
 //! | [`episodes`] | several episodes per genome: aggregation and summaries |
+//! | [`generalisation`] | the generalisation test: a controller on held-out episodes, and their summary |
 //! | [`records`] | the records a run leaves (generation stats, best genomes), one serde type each |
 //! | [`local`] | evaluating a generation on local threads (benchmarks, tests) |
 //! | [`auth`] | client and worker bearer tokens |
@@ -27,6 +28,7 @@ pub mod core;
 pub mod episodes;
 pub mod experiment;
 pub mod export;
+pub mod generalisation;
 pub mod local;
 pub mod neat;
 pub mod plot;

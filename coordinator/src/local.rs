@@ -55,3 +55,28 @@ pub fn evaluate_generation(population: &mut Population, task: &dyn Task, threads
     }
     results
 }
+
+/// Evaluates one genome on the episodes `seeds` with `threads` threads; evaluations in
+/// seed order (the report's generalisation table).
+pub fn evaluate_episodes(task: &dyn Task, genome: &Genome, seeds: &[u64], threads: usize) -> Vec<Evaluation> {
+    let next = AtomicUsize::new(0);
+    let threads = threads.clamp(1, seeds.len().max(1));
+    let mut done: Vec<(usize, Evaluation)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut out = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(&seed) = seeds.get(i) else { break };
+                        out.push((i, evaluate_one(task, genome, seed)));
+                    }
+                    out
+                })
+            })
+            .collect();
+        handles.into_iter().flat_map(|h| h.join().expect("evaluation thread")).collect()
+    });
+    done.sort_by_key(|(i, _)| *i);
+    done.into_iter().map(|(_, e)| e).collect()
+}

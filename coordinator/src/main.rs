@@ -5,15 +5,18 @@ use clap::{Parser, Subcommand};
 use neatwalk_coordinator::auth::{Tokens, load_token};
 use neatwalk_coordinator::cli::{Client, print_summary, read_experiment, run_embedded, run_embedded_many};
 use neatwalk_coordinator::experiment::Experiment;
+use neatwalk_coordinator::generalisation::{evaluation_experiment, summarise};
+use neatwalk_coordinator::records::BestRecord;
 use neatwalk_coordinator::server::{ServeOptions, serve};
 use std::path::PathBuf;
 
 #[derive(Parser)]
 #[command(name = "coordinator", version = concat!(env!("CARGO_PKG_VERSION"), " (", env!("NEATWALK_GIT_REV"), ")"), about = "neatwalk coordinator and client")]
 struct Cli {
-    /// Coordinator address for client commands.
-    #[arg(long, global = true, env = "NEATWALK_ADDR", default_value = "http://127.0.0.1:50051")]
-    addr: String,
+    /// Coordinator address for client commands (default http://127.0.0.1:50051); given to
+    /// `evaluate`, it runs there instead of on an embedded coordinator.
+    #[arg(long, global = true, env = "NEATWALK_ADDR")]
+    addr: Option<String>,
     /// Client token for client commands (or NEATWALK_CLIENT_TOKEN).
     #[arg(long, global = true, env = "NEATWALK_CLIENT_TOKEN", hide_env_values = true)]
     token: Option<String>,
@@ -125,6 +128,26 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Run a genome on held-out episodes and print how it did (a table, then a JSON line):
+    /// on an embedded coordinator with local workers, or on the one at --addr.
+    Evaluate {
+        /// A genome file (`best.json`, `best/gen-NNNN.json`) or a bare genome.
+        genome: PathBuf,
+        /// The experiment whose task and conditions the episodes use.
+        #[arg(long)]
+        experiment: PathBuf,
+        #[arg(long, default_value_t = 100)]
+        episodes: u32,
+        /// Change a condition: `--set task.episode_seconds=20.0` (a TOML value; repeatable).
+        #[arg(long = "set")]
+        sets: Vec<String>,
+        /// Embedded workers (without --addr).
+        #[arg(long, default_value_t = 2)]
+        workers: usize,
+        /// Threads per embedded worker (default: cores / workers).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
     /// Overlay the best-fitness curves of several results folders and print a table.
     Compare {
         dirs: Vec<PathBuf>,
@@ -165,6 +188,7 @@ async fn main() -> anyhow::Result<()> {
     neatwalk_worker::logging::init("info");
     let cli = Cli::parse();
     let token = || cli.token.clone().context("a client token is needed: --token or NEATWALK_CLIENT_TOKEN");
+    let addr = cli.addr.clone().unwrap_or_else(|| "http://127.0.0.1:50051".to_string());
     match cli.command {
         Command::Serve {
             ref listen,
@@ -206,7 +230,7 @@ async fn main() -> anyhow::Result<()> {
         }
         Command::Submit { ref experiment, ref population } => {
             let text = read_experiment(experiment, population.as_deref())?;
-            let id = Client::connect(&cli.addr, &token()?).await?.submit(&text).await?;
+            let id = Client::connect(&addr, &token()?).await?.submit(&text).await?;
             println!("{id}");
         }
         Command::Sweep { ref experiment, ref population, workers, threads, ref out, submit, seeds, ref values } => {
@@ -221,7 +245,7 @@ async fn main() -> anyhow::Result<()> {
             let variants = neatwalk_coordinator::sweep::expand(&source)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", experiment.display()))?;
             if submit {
-                let mut client = Client::connect(&cli.addr, &token()?).await?;
+                let mut client = Client::connect(&addr, &token()?).await?;
                 for v in &variants {
                     println!("{}  {}  seed {}", client.submit(&v.source).await?, v.setting, v.seed);
                 }
@@ -235,37 +259,54 @@ async fn main() -> anyhow::Result<()> {
             }
         }
         Command::Watch { ref id } => {
-            let e = Client::connect(&cli.addr, &token()?).await?.watch(id, false).await?;
+            let e = Client::connect(&addr, &token()?).await?.watch(id, false).await?;
             print_summary(&e, false);
         }
         Command::Status { ref id, json } => {
-            print_summary(&Client::connect(&cli.addr, &token()?).await?.get(id).await?, json)
+            print_summary(&Client::connect(&addr, &token()?).await?.get(id).await?, json)
         }
         Command::List => {
-            for e in Client::connect(&cli.addr, &token()?).await?.list().await? {
+            for e in Client::connect(&addr, &token()?).await?.list().await? {
                 print_summary(&e, false);
             }
         }
-        Command::Cancel { ref id } => {
-            print_summary(&Client::connect(&cli.addr, &token()?).await?.cancel(id).await?, false)
-        }
+        Command::Cancel { ref id } => print_summary(&Client::connect(&addr, &token()?).await?.cancel(id).await?, false),
         Command::Best { ref id, ref out } => {
-            let r = Client::connect(&cli.addr, &token()?).await?.best(id).await?;
-            let genome =
-                neatwalk_proto::genome_from_proto(&r.genome.unwrap_or_default()).map_err(anyhow::Error::msg)?;
-            let record = serde_json::json!({
-                "experiment_id": r.experiment_id, "generation": r.generation, "genome_id": r.genome_id,
-                "fitness": r.fitness, "metrics": r.metrics.into_iter().collect::<std::collections::BTreeMap<_, _>>(), "genome": genome,
-            });
+            let mut client = Client::connect(&addr, &token()?).await?;
+            let task = client.get(id).await?.task;
+            let r = client.best(id).await?;
+            let record = BestRecord {
+                experiment_id: r.experiment_id,
+                task,
+                generation: r.generation,
+                genome_id: r.genome_id,
+                fitness: r.fitness.unwrap_or(f64::NAN),
+                metrics: r.metrics.into_iter().collect(),
+                genome: neatwalk_proto::genome_from_proto(&r.genome.unwrap_or_default()).map_err(anyhow::Error::msg)?,
+                episodes: r.episodes.into_iter().map(neatwalk_coordinator::rpc::evaluation_from_proto).collect(),
+            };
             std::fs::write(out, serde_json::to_string_pretty(&record)?)?;
-            eprintln!("best genome (fitness {:?}) written to {}", r.fitness, out.display());
+            eprintln!("best genome (fitness {}) written to {}", record.fitness, out.display());
+        }
+        Command::Evaluate { ref genome, ref experiment, episodes, ref sets, workers, threads } => {
+            let text = std::fs::read_to_string(genome).with_context(|| format!("cannot read {}", genome.display()))?;
+            let g = BestRecord::read_genome(&text).map_err(|e| anyhow::anyhow!("{}: {e}", genome.display()))?;
+            let source = read_experiment(experiment, None)?;
+            let eval = evaluation_experiment(&source, &g, episodes, sets)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", experiment.display()))?;
+            let token = if cli.addr.is_some() { Some(token()?) } else { None };
+            let remote = token.as_deref().map(|t| (addr.as_str(), t));
+            let results = neatwalk_coordinator::cli::evaluate(&eval, remote, workers, threads).await?;
+            let summary = summarise(&results);
+            print!("{}", summary.table());
+            println!("{}", serde_json::to_string(&summary)?);
         }
         Command::Health => {
-            let channel = tonic::transport::Endpoint::from_shared(cli.addr.clone())?
+            let channel = tonic::transport::Endpoint::from_shared(addr.clone())?
                 .connect_timeout(std::time::Duration::from_secs(3))
                 .connect()
                 .await
-                .with_context(|| format!("cannot reach {}", cli.addr))?;
+                .with_context(|| format!("cannot reach {addr}"))?;
             let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
             let r = health.check(tonic_health::pb::HealthCheckRequest { service: String::new() }).await?.into_inner();
             if r.status != tonic_health::pb::health_check_response::ServingStatus::Serving as i32 {

@@ -2,7 +2,7 @@
 //! types only: the store keeps them as JSON, the results folder writes them as CSV and
 //! JSON, the gRPC edge converts them to its messages.
 
-use neatwalk_shared::Genome;
+use neatwalk_shared::{Evaluation, Genome};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -48,6 +48,9 @@ pub struct BestRecord {
     pub fitness: f64,
     pub metrics: BTreeMap<String, f64>,
     pub genome: Genome,
+    /// Each episode's evaluation, in episode order, when the genome had more than one.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub episodes: Vec<Evaluation>,
 }
 
 impl BestRecord {
@@ -89,6 +92,7 @@ mod tests {
             fitness: 1.0,
             metrics: BTreeMap::new(),
             genome: genome.clone(),
+            episodes: Vec::new(),
         };
         assert_eq!(BestRecord::read_genome(&serde_json::to_string(&record).unwrap()).unwrap(), genome);
         assert_eq!(BestRecord::read_genome(&serde_json::to_string(&genome).unwrap()).unwrap(), genome);

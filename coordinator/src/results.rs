@@ -10,6 +10,7 @@
 //! generations and the last, replayed with its evaluation seed), `summary.json`, and
 //! `report.html` (all of the above on one self-contained page).
 
+use crate::generalisation::Summary;
 use crate::records::{BestRecord, GenerationRecord};
 use crate::store::Store;
 use anyhow::{Context, bail};
@@ -122,6 +123,13 @@ pub fn write(
         );
     }
     let gifs = write_gaits(&stored.source, &generations, &chosen, out)?;
+    let generalisation = match best_overall {
+        Some(b) => generalise(&stored.source, &b.genome)?,
+        None => None,
+    };
+    if let Some(g) = &generalisation {
+        std::fs::write(out.join("generalisation.json"), serde_json::to_string_pretty(g)?)?;
+    }
     let summary = serde_json::json!({
         "experiment_id": experiment_id,
         "state": stored.state.as_str(),
@@ -131,10 +139,27 @@ pub fn write(
         "best_generation": best_overall.map(|b| b.generation),
         "best_metrics": best_overall.map(|b| &b.metrics),
         "gait_gifs": gifs,
+        "generalisation": generalisation,
     });
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
-    write_report(out, &stored.source, &summary, &gifs)?;
+    write_report(out, &stored.source, &summary, &gifs, generalisation.as_ref())?;
     Ok(summary)
+}
+
+/// Episodes of the generalisation table in every biped results folder.
+pub const GENERALISATION_EPISODES: u64 = 100;
+
+/// For biped tasks: the best genome on [`GENERALISATION_EPISODES`] held-out episodes under
+/// the run's own conditions (`coordinator evaluate` with no `--set`, run locally).
+fn generalise(source: &str, genome: &neatwalk_shared::Genome) -> anyhow::Result<Option<Summary>> {
+    let experiment = crate::experiment::Experiment::parse(source).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let Some(objective) = neatwalk_worker::task::Objective::from_task_name(&experiment.experiment.task) else {
+        return Ok(None);
+    };
+    let task = neatwalk_worker::task::BipedTask::new(objective, experiment.task.biped.clone().unwrap_or_default())?;
+    let seeds: Vec<u64> = (0..GENERALISATION_EPISODES).map(neatwalk_shared::seed::test_seed).collect();
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    Ok(Some(crate::generalisation::summarise(&crate::local::evaluate_episodes(&task, genome, &seeds, threads))))
 }
 
 /// Generations whose best genome gets a gait GIF: four evenly spaced and the last.
@@ -200,7 +225,13 @@ fn html_escape(s: &str) -> String {
 
 /// `report.html`: one self-contained page (SVGs inline, GIFs as data URLs) with the
 /// settings, the summary, the plots, the gaits and the per-generation table.
-fn write_report(out: &Path, source: &str, summary: &serde_json::Value, gifs: &[String]) -> anyhow::Result<()> {
+fn write_report(
+    out: &Path,
+    source: &str,
+    summary: &serde_json::Value,
+    gifs: &[String],
+    generalisation: Option<&Summary>,
+) -> anyhow::Result<()> {
     let read = |name: &str| std::fs::read_to_string(out.join(name)).unwrap_or_default();
     let mut html = String::from(
         "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>neatwalk report</title>\n<style>body{font-family:sans-serif;max-width:1000px;margin:2em auto}table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}pre{background:#f6f6f6;padding:1em}</style></head><body>\n",
@@ -214,6 +245,13 @@ fn write_report(out: &Path, source: &str, summary: &serde_json::Value, gifs: &[S
         read("species.svg"),
         read("network.svg")
     )?;
+    if let Some(g) = generalisation {
+        writeln!(
+            html,
+            "<h2>Off the training episodes</h2>\n<p>The best genome on {GENERALISATION_EPISODES} held-out episodes of the run's own conditions (<code>coordinator evaluate</code>).</p>\n{}",
+            g.html()
+        )?;
+    }
     if !gifs.is_empty() {
         html.push_str("<h2>Gaits</h2>\n");
         for g in gifs {

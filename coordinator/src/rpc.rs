@@ -364,6 +364,10 @@ pub fn evaluation_from_proto(e: v1::Evaluation) -> Evaluation {
     Evaluation { fitness: e.fitness, solved: e.solved, metrics: e.metrics.into_iter().collect() }
 }
 
+fn evaluation_proto(e: Evaluation) -> v1::Evaluation {
+    v1::Evaluation { fitness: e.fitness, solved: e.solved, metrics: e.metrics.into_iter().collect() }
+}
+
 fn result_from_proto(r: v1::LeaseResult) -> LeaseResult {
     LeaseResult {
         lease_id: r.lease_id,
@@ -489,19 +493,33 @@ impl v1::experiment_service_server::ExperimentService for Coordinator {
         request: Request<v1::GetBestGenomeRequest>,
     ) -> Result<Response<v1::GenomeRecord>, Status> {
         let id = request.into_inner().experiment_id;
-        let state = self.lock();
-        let run = state.core.run(&id).ok_or_else(|| not_found(&id))?;
-        let (member, fitness) =
-            run.population.best().ok_or_else(|| Status::failed_precondition("no generation finished yet"))?;
-        let found = run.history.iter().find(|s| s.best_genome_id == member.id);
-        Ok(Response::new(v1::GenomeRecord {
-            experiment_id: id.clone(),
-            generation: found.map_or(0, |s| s.generation),
-            genome_id: member.id,
-            fitness: Some(fitness),
-            genome: Some(genome_to_proto(&member.genome)),
-            metrics: found.map(|s| s.best_metrics.clone().into_iter().collect()).unwrap_or_default(),
-        }))
+        let mut record = {
+            let state = self.lock();
+            let run = state.core.run(&id).ok_or_else(|| not_found(&id))?;
+            let (member, fitness) =
+                run.population.best().ok_or_else(|| Status::failed_precondition("no generation finished yet"))?;
+            let found = run.history.iter().find(|s| s.best_genome_id == member.id);
+            v1::GenomeRecord {
+                experiment_id: id.clone(),
+                generation: found.map_or(0, |s| s.generation),
+                genome_id: member.id,
+                fitness: Some(fitness),
+                genome: Some(genome_to_proto(&member.genome)),
+                metrics: found.map(|s| s.best_metrics.clone().into_iter().collect()).unwrap_or_default(),
+                episodes: Vec::new(),
+            }
+        };
+        // The per-episode evaluations are kept with the generation's best record.
+        let (g, genome_id) = (record.generation, record.genome_id);
+        let stored =
+            self.shared.store.read(move |s| s.generations(&id)).await.map_err(|e| Status::internal(e.to_string()))?;
+        if let Ok(generations) = stored
+            && let Some(Ok(best)) = generations.into_iter().find(|x| x.generation == g).map(|x| x.best)
+            && best.genome_id == genome_id
+        {
+            record.episodes = best.episodes.into_iter().map(evaluation_proto).collect();
+        }
+        Ok(Response::new(record))
     }
 
     async fn get_generation(
@@ -540,6 +558,7 @@ impl v1::experiment_service_server::ExperimentService for Coordinator {
                 fitness: m.fitness,
                 genome: Some(genome_to_proto(&m.genome)),
                 metrics: Default::default(),
+                episodes: Vec::new(),
             })
             .collect();
         Ok(Response::new(v1::Generation { stats: Some(stats), members }))

@@ -65,10 +65,11 @@ fn table_at<'t>(table: &'t mut toml::Table, path: &[&str], key: &str) -> Result<
     Ok(t)
 }
 
-fn set_path(table: &mut toml::Table, path: &str, value: toml::Value) -> Result<(), ConfigError> {
+/// Sets the dotted key `path` of a file's table to `value`, creating tables on the way.
+pub fn set_path(table: &mut toml::Table, path: &str, value: toml::Value) -> Result<(), ConfigError> {
     let parts: Vec<&str> = path.split('.').collect();
     let (last, parents) = parts.split_last().expect("split gives one part");
-    table_at(table, parents, &format!("sweep.values.\"{path}\""))?.insert(last.to_string(), value);
+    table_at(table, parents, path)?.insert(last.to_string(), value);
     Ok(())
 }
 

@@ -49,6 +49,12 @@ fn a_killed_worker_does_not_change_the_run() {
     c.wait_finished(&id, LONG).unwrap();
     let report = c.report(&id).unwrap();
     assert_eq!(outcome(&report).unwrap(), reference);
+    // Biped results come with the generalisation table: the best genome on 100 held-out
+    // episodes of the run's own conditions.
+    let g: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report.join("generalisation.json")).unwrap()).unwrap();
+    assert_eq!(g["episodes"], 100);
+    assert!(std::fs::read_to_string(report.join("report.html")).unwrap().contains("Off the training episodes"));
     // Biped results come with gait GIFs: generations 0, 1, 3, 4 and the last (5).
     for g in [0, 1, 3, 4, 5] {
         let gif = std::fs::read(report.join(format!("gait-gen-{g:04}.gif"))).unwrap();
@@ -274,6 +280,7 @@ fn the_results_folder_has_its_files_and_the_plot_matches_the_stats() {
     for f in files {
         assert!(dir.join(f).exists(), "{f}");
     }
+    assert!(!dir.join("generalisation.json").exists(), "XOR has no episodes to generalise over");
     let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
     assert!(html.contains("<svg") && html.contains("max_fitness"));
     // Self-contained: nothing is loaded from a file or the network.

@@ -116,11 +116,16 @@ pub fn walk(t: &Trajectory, c: &WalkConfig) -> f64 {
 /// only if the last counted step was the other leg's, so shuffling one foot forward
 /// again and again (a gait NEAT finds early) is one step, not many.
 pub fn steps_per_leg(t: &Trajectory) -> [u32; 2] {
+    steps_in(&t.records)
+}
+
+/// [`steps_per_leg`] over a stretch of records (which starts on both feet).
+fn steps_in(records: &[StepRecord]) -> [u32; 2] {
     let mut steps = [0u32; 2];
     // The robot starts on both feet: the first landing is not a step.
     let mut was = [true, true];
     let mut last: Option<usize> = None;
-    for r in &t.records {
+    for r in records {
         for leg in 0..2 {
             if r.contact[leg] && !was[leg] && r.foot_x[leg] > r.foot_x[1 - leg] && last != Some(leg) {
                 steps[leg] += 1;
@@ -159,6 +164,40 @@ pub fn walk_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
         + c.survival_weight * survival
 }
 
+/// Length of the window the walking criterion is judged on (s).
+pub const WALK_WINDOW_SECONDS: f64 = 8.0;
+/// Largest mean |torso pitch| (rad, about 20 degrees) of a gait that counts as walking.
+pub const WALK_MAX_MEAN_PITCH: f64 = 0.35;
+
+/// Whether a stretch of an episode is walking: at least 2 m forward, 3 alternating steps
+/// per leg, and a mean |torso pitch| within [`WALK_MAX_MEAN_PITCH`].
+fn walks(records: &[StepRecord], start_x: f64) -> bool {
+    let Some(last) = records.last() else { return false };
+    let steps = steps_in(records);
+    let pitch = records.iter().map(|r| r.pitch.abs()).sum::<f64>() / records.len() as f64;
+    last.torso_x - start_x >= 2.0 && steps[0] >= 3 && steps[1] >= 3 && pitch <= WALK_MAX_MEAN_PITCH
+}
+
+/// The walking criterion held in every window of [`WALK_WINDOW_SECONDS`]: the episode
+/// is cut into consecutive windows (the last one ends at the episode's end and may
+/// overlap the one before), and the robot never fell. For an 8 s episode this is the
+/// walking tasks' `solved`.
+pub fn walked_every_window(t: &Trajectory) -> bool {
+    if t.fell || t.records.is_empty() {
+        return false;
+    }
+    let n = t.records.len();
+    let w = ((WALK_WINDOW_SECONDS / t.dt).round() as usize).clamp(1, n);
+    let mut starts: Vec<usize> = (0..n / w).map(|k| k * w).collect();
+    if n % w != 0 {
+        starts.push(n - w);
+    }
+    starts.iter().all(|&s| {
+        let x0 = if s == 0 { t.start_x } else { t.records[s - 1].torso_x };
+        walks(&t.records[s..s + w], x0)
+    })
+}
+
 /// The metrics every biped episode reports.
 pub fn metrics(t: &Trajectory) -> BTreeMap<String, f64> {
     let mut m = BTreeMap::new();
@@ -174,7 +213,48 @@ pub fn metrics(t: &Trajectory) -> BTreeMap<String, f64> {
     m.insert("steps_right".into(), f64::from(steps[0]));
     m.insert("steps_left".into(), f64::from(steps[1]));
     m.insert("effort".into(), mean(|r| r.effort));
+    m.insert("walked".into(), f64::from(u8::from(walked_every_window(t))));
     m
+}
+
+#[cfg(test)]
+mod window_tests {
+    use super::*;
+
+    /// 20 s: walking at 0.5 m/s, except standing still from `stop` s on.
+    fn walk_then_stand(stop: f64) -> Trajectory {
+        let dt = 1.0 / 120.0;
+        let mut x = 0.0;
+        let records = (0..2400)
+            .map(|i| {
+                let t = i as f64 * dt;
+                let moving = t < stop;
+                let phase = 2.0 * PI * t;
+                let a = if moving { 0.35 * phase.sin() } else { 0.0 };
+                if moving {
+                    x += 0.5 * dt;
+                }
+                StepRecord {
+                    torso_x: x,
+                    torso_z: 1.05,
+                    contact: if moving { [phase.sin() > 0.0, phase.sin() <= 0.0] } else { [true, true] },
+                    foot_x: [x + a, x - a],
+                    ..StepRecord::default()
+                }
+            })
+            .collect();
+        Trajectory { records, total_steps: 2400, dt, ..Trajectory::default() }
+    }
+
+    #[test]
+    fn every_window_must_walk() {
+        assert!(walked_every_window(&walk_then_stand(99.0)));
+        // Standing still for the last 6 s: the last window (12-20 s) walks 2 s only.
+        assert!(!walked_every_window(&walk_then_stand(14.0)));
+        let mut fell = walk_then_stand(99.0);
+        fell.fell = true;
+        assert!(!walked_every_window(&fell));
+    }
 }
 
 #[cfg(test)]
@@ -253,6 +333,8 @@ mod tests {
         assert!(d > s + 3.0, "{d} vs {s}");
         let steps = steps_per_leg(&walking(0.5, 1.0));
         assert!(steps[0] >= 7 && steps[1] >= 7, "{steps:?}");
+        assert!(walked_every_window(&walking(0.5, 1.0)));
+        assert!(!walked_every_window(&walking(0.2, 1.0)), "1.6 m in 8 s is not walking");
     }
 
     #[test]

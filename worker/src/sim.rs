@@ -77,6 +77,8 @@ pub struct Episode<'a> {
     targets: [f64; 6],
     /// Servo stiffness per joint in this episode (N m / rad).
     kp: [f64; 6],
+    /// Whether a push force is on the torso for the coming step.
+    pushed: bool,
 }
 
 impl BipedSim {
@@ -239,6 +241,7 @@ impl BipedSim {
             gravity: Vector::new(0.0, 0.0, -9.81),
             targets: [0.0; 6],
             kp,
+            pushed: false,
         };
         if conditions.kp_scale != [1.0; 6] {
             for i in 0..6 {
@@ -299,6 +302,10 @@ impl Episode<'_> {
             &(),
             &(),
         );
+        if self.pushed {
+            w.bodies[self.sim.link_bodies[0]].reset_forces(true);
+            self.pushed = false;
+        }
     }
 
     /// Sets the servo target of every joint (rad; clamped to the joint's range).
@@ -414,9 +421,14 @@ impl Episode<'_> {
             .map(|c| self.world.narrow_phase.contact_pairs_with(c).any(|p| p.has_any_active_contact()))
     }
 
-    /// A horizontal impulse on the torso (N s).
+    /// A horizontal impulse on the torso (N s), delivered during the next step as a force
+    /// of `impulse / dt`. An impulse applied to a multibody link's body is overwritten by
+    /// the multibody's own velocities (it did nothing at all until this was found); the
+    /// multibody does read its links' forces.
     pub fn push_torso(&mut self, impulse: f64) {
-        self.world.bodies[self.sim.link_bodies[0]].apply_impulse(Vector::new(impulse as f32, 0.0, 0.0), true);
+        let force = (impulse / f64::from(self.sim.params.dt)) as f32;
+        self.world.bodies[self.sim.link_bodies[0]].add_force(Vector::new(force, 0.0, 0.0), true);
+        self.pushed = true;
     }
 
     /// Largest linear speed of any link (m/s), for stability checks.

@@ -9,8 +9,7 @@ use crate::sim::BipedSim;
 use neatwalk_shared::biped::{self, BipedConfig};
 use neatwalk_shared::{Evaluation, Network, Task};
 
-/// Largest mean |torso pitch| (rad, about 20 degrees) of a gait that counts as walking.
-pub const WALK_MAX_MEAN_PITCH: f64 = 0.35;
+pub use crate::fitness::WALK_MAX_MEAN_PITCH;
 
 /// Which fitness a biped episode is scored by.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

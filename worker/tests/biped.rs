@@ -159,3 +159,25 @@ fn a_clocked_task_builds_17_input_networks() {
     assert_eq!(task.input_names().len(), 17);
     assert_eq!(task.input_names()[16], "clock cos");
 }
+
+#[test]
+fn a_push_moves_the_robot_the_way_it_points() {
+    // Pushes once did nothing: an impulse on a multibody link's body is overwritten.
+    let s = sim(BipedConfig { start_height: 1.07, ..BipedConfig::default() });
+    let run = |impulse: f64| {
+        let mut e = s.episode(&neatwalk_worker::conditions::EpisodeConditions::nominal(s.robot().links.len()));
+        let mut fastest = 0.0f32;
+        for step in 0..120 {
+            if step == 30 {
+                e.push_torso(impulse);
+            }
+            e.step();
+            fastest = if impulse > 0.0 { fastest.max(e.torso_velocity().0) } else { fastest.min(e.torso_velocity().0) };
+        }
+        fastest
+    };
+    let (calm, forward, backward) = (run(0.0), run(20.0), run(-20.0));
+    assert!(calm.abs() < 0.1, "{calm}");
+    assert!(forward > 0.2, "a +20 N s push: {forward} m/s");
+    assert!(backward < -0.2, "a -20 N s push: {backward} m/s");
+}

@@ -650,6 +650,13 @@ impl Core {
             fitness: best_fitness,
             metrics: best_eval.metrics,
             genome: best.genome,
+            episodes: if run.episodes() > 1 {
+                (0..run.episodes())
+                    .filter_map(|episode| run.accepted.get(&JobKey { genome_id: best.id, episode }).cloned())
+                    .collect()
+            } else {
+                Vec::new()
+            },
         };
         self.effects.push(Effect::Persist(StoreWrite::FinishGeneration(Box::new(FinishedGeneration {
             experiment: run_id.to_string(),
@@ -795,12 +802,12 @@ impl Core {
         let run = &self.runs[run_id];
         let worker = self.workers.get_mut(conn).expect("connected");
         let generation = run.population.generation();
-        let seed = run.experiment.experiment.seed;
+        let (seed, evaluation) = (run.experiment.experiment.seed, &run.experiment.evaluation);
         let jobs = keys
             .iter()
             .filter_map(|&key| {
                 let m = run.population.member(key.genome_id)?;
-                let seed = neatwalk_shared::seed::episode_seed(seed, generation, key.genome_id, key.episode);
+                let seed = evaluation.episode_seed(seed, generation, key.genome_id, key.episode);
                 Some(Job { key, seed, genome: m.genome.clone() })
             })
             .collect();

@@ -1,0 +1,208 @@
+//! The generalisation test: a controller run on held-out episodes, and their summary.
+//!
+//! A controller is judged off the episodes it was scored on: `coordinator evaluate` (and
+//! every biped results folder) runs it on the held-out test seeds
+//! ([`neatwalk_shared::seed::test_seed`]), under the experiment's own conditions or
+//! changed ones (`--set task.KEY=VALUE`), and reports how often it fell, how long it
+//! survived, how far it went.
+//!
+//! The distributed path is an ordinary experiment: the genome as a seed population of
+//! one, one generation, `episodes` episodes on the held-out seed set
+//! ([`evaluation_experiment`]). It runs on any coordinator and any workers, with every
+//! guarantee of a run; the per-episode evaluations come back with the best genome.
+
+use crate::experiment::{Experiment, MAX_EPISODES};
+use crate::neat::ConfigError;
+use neatwalk_shared::{Evaluation, Genome};
+use serde::Serialize;
+use std::fmt::Write as _;
+
+/// What a set of episodes showed.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    pub episodes: usize,
+    /// Episodes in which the robot fell.
+    pub fell: usize,
+    pub seconds_survived_min: f64,
+    pub seconds_survived_median: f64,
+    pub distance_min: f64,
+    pub distance_median: f64,
+    pub distance_max: f64,
+    pub fitness_median: f64,
+    /// Episodes that walked in every 8 s window (the walking criterion; biped tasks).
+    pub walked: usize,
+}
+
+/// Summarises episodes (in any order). Metrics an episode lacks count as 0.
+pub fn summarise(episodes: &[Evaluation]) -> Summary {
+    let metric =
+        |name: &str| -> Vec<f64> { episodes.iter().map(|e| e.metrics.get(name).copied().unwrap_or(0.0)).collect() };
+    let q = |v: &[f64], p: f64| if v.is_empty() { f64::NAN } else { crate::episodes::quantile(v, p) };
+    let (seconds, distance) = (metric("seconds_survived"), metric("distance"));
+    let fits: Vec<f64> = episodes.iter().map(|e| e.fitness).collect();
+    Summary {
+        episodes: episodes.len(),
+        fell: metric("fell").iter().filter(|&&f| f > 0.5).count(),
+        seconds_survived_min: q(&seconds, 0.0),
+        seconds_survived_median: q(&seconds, 0.5),
+        distance_min: q(&distance, 0.0),
+        distance_median: q(&distance, 0.5),
+        distance_max: q(&distance, 1.0),
+        fitness_median: q(&fits, 0.5),
+        walked: metric("walked").iter().filter(|&&w| w > 0.5).count(),
+    }
+}
+
+impl Summary {
+    /// The summary as an aligned text table (one header row, one row of figures).
+    pub fn table(&self) -> String {
+        let mut t = String::new();
+        let _ = writeln!(
+            t,
+            "{:>8} {:>5} {:>8} {:>11} {:>8} {:>8} {:>8} {:>7} {:>10}",
+            "episodes", "fell", "alive s", "alive s", "dist m", "dist m", "dist m", "walked", "fitness"
+        );
+        let _ = writeln!(
+            t,
+            "{:>8} {:>5} {:>8} {:>11} {:>8} {:>8} {:>8} {:>7} {:>10}",
+            "", "", "min", "median", "min", "median", "max", "", "median"
+        );
+        let _ = writeln!(
+            t,
+            "{:>8} {:>5} {:>8.2} {:>11.2} {:>8.2} {:>8.2} {:>8.2} {:>7} {:>10.4}",
+            self.episodes,
+            self.fell,
+            self.seconds_survived_min,
+            self.seconds_survived_median,
+            self.distance_min,
+            self.distance_median,
+            self.distance_max,
+            self.walked,
+            self.fitness_median
+        );
+        t
+    }
+
+    /// The summary as an HTML table.
+    pub fn html(&self) -> String {
+        let cells = [
+            ("episodes", self.episodes.to_string()),
+            ("fell", self.fell.to_string()),
+            ("seconds survived, min", format!("{:.2}", self.seconds_survived_min)),
+            ("seconds survived, median", format!("{:.2}", self.seconds_survived_median)),
+            ("distance (m), min", format!("{:.2}", self.distance_min)),
+            ("distance (m), median", format!("{:.2}", self.distance_median)),
+            ("distance (m), max", format!("{:.2}", self.distance_max)),
+            ("walked every 8 s window", self.walked.to_string()),
+            ("fitness, median", format!("{:.4}", self.fitness_median)),
+        ];
+        let mut h = String::from("<table><tr>");
+        for (k, _) in &cells {
+            let _ = write!(h, "<th>{k}</th>");
+        }
+        h.push_str("</tr><tr>");
+        for (_, v) in &cells {
+            let _ = write!(h, "<td>{v}</td>");
+        }
+        h.push_str("</tr></table>");
+        h
+    }
+}
+
+/// The experiment that evaluates `genome` on `episodes` held-out episodes under the
+/// conditions of `source` changed by `sets` (`task.KEY=VALUE`, TOML values): its seed
+/// population is the genome alone, it runs one generation, and each episode is a job.
+pub fn evaluation_experiment(
+    source: &str,
+    genome: &Genome,
+    episodes: u32,
+    sets: &[String],
+) -> Result<String, ConfigError> {
+    if !(1..=MAX_EPISODES).contains(&episodes) {
+        return Err(ConfigError::new("--episodes", format!("must be in [1, {MAX_EPISODES}], got {episodes}")));
+    }
+    let mut table = crate::experiment::parse_table(source)?;
+    for s in sets {
+        let (key, value) = s.split_once('=').ok_or_else(|| {
+            ConfigError::new("--set", format!("expected KEY=VALUE, got {:?}", crate::rpc::clip(s, 80)))
+        })?;
+        let parsed: toml::Table = format!("v = {value}").parse().map_err(|e: toml::de::Error| {
+            ConfigError::new("--set", format!("{key}: {value:?} is not a TOML value: {}", e.message()))
+        })?;
+        crate::sweep::set_path(&mut table, key.trim(), parsed["v"].clone())?;
+    }
+    table.remove("budget");
+    table.remove("initial_population");
+    let fixed = [
+        ("budget.generations", toml::Value::Integer(1)),
+        ("neat.population_size", toml::Value::Integer(2)),
+        ("evaluation.episodes", toml::Value::Integer(i64::from(episodes))),
+        ("evaluation.seeds", toml::Value::String("held_out".into())),
+        ("evaluation.aggregate", toml::Value::String("quantile".into())),
+        ("evaluation.quantile", toml::Value::Float(0.5)),
+    ];
+    for (key, value) in fixed {
+        crate::sweep::set_path(&mut table, key, value)?;
+    }
+    if table.get("neat").and_then(|n| n.get("preset")).and_then(|p| p.as_str()) == Some("reference") {
+        crate::sweep::set_path(&mut table, "neat.max_population", toml::Value::Integer(2))?;
+    }
+    let text = toml::to_string(&table).expect("a TOML table serialises");
+    let population = serde_json::to_string(&[genome]).expect("a genome serialises");
+    let text = crate::experiment::with_initial_population(&text, &population)?;
+    Experiment::parse(&text)?;
+    Ok(text)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn episode(fitness: f64, seconds: f64, distance: f64, fell: bool, walked: bool) -> Evaluation {
+        Evaluation::new(fitness, false)
+            .with("seconds_survived", seconds)
+            .with("distance", distance)
+            .with("fell", f64::from(u8::from(fell)))
+            .with("walked", f64::from(u8::from(walked)))
+    }
+
+    #[test]
+    fn the_summary_counts_and_takes_order_statistics() {
+        let eps = [
+            episode(1.0, 8.0, 3.0, false, true),
+            episode(0.2, 1.5, 0.1, true, false),
+            episode(0.9, 8.0, 2.5, false, true),
+            episode(0.7, 6.0, 1.0, true, false),
+        ];
+        let s = summarise(&eps);
+        assert_eq!((s.episodes, s.fell, s.walked), (4, 2, 2));
+        assert_eq!((s.seconds_survived_min, s.seconds_survived_median), (1.5, 7.0));
+        assert_eq!((s.distance_min, s.distance_median, s.distance_max), (0.1, 1.75, 3.0));
+        assert_eq!(s.fitness_median, 0.8);
+        let t = s.table();
+        assert_eq!(t.lines().count(), 3);
+        assert!(t.lines().nth(2).unwrap().split_whitespace().collect::<Vec<_>>()[..2] == ["4", "2"]);
+        assert!(s.html().contains("<td>1.75</td>"));
+    }
+
+    #[test]
+    fn the_evaluation_experiment_is_one_genome_on_held_out_seeds() {
+        let source = "[experiment]\ntask = \"biped-stand\"\nseed = 3\n[budget]\ngenerations = 40\n\
+                      [neat]\npreset = \"reference\"\n[task]\nepisode_seconds = 8.0\n";
+        let genome = Genome::empty(15, 6, neatwalk_shared::Activation::TwoTanh);
+        let sets = ["task.episode_seconds=20.0".to_string(), "task.perturbation.push_rate_hz=0.5".to_string()];
+        let text = evaluation_experiment(source, &genome, 100, &sets).unwrap();
+        let e = Experiment::parse(&text).unwrap();
+        assert_eq!(e.budget.generations, Some(1));
+        assert_eq!(e.evaluation.episodes, 100);
+        assert_eq!(e.evaluation.seeds, crate::experiment::SeedSet::HeldOut);
+        assert_eq!(e.initial_population.as_ref().unwrap(), &vec![genome.clone()]);
+        let task = e.task.biped.unwrap();
+        assert_eq!((task.episode_seconds, task.perturbation.push_rate_hz), (20.0, 0.5));
+        // Bad input names its flag or key.
+        assert_eq!(evaluation_experiment(source, &genome, 0, &[]).unwrap_err().key, "--episodes");
+        assert_eq!(evaluation_experiment(source, &genome, 5, &["task.kp".into()]).unwrap_err().key, "--set");
+        let e = evaluation_experiment(source, &genome, 5, &["task.kp=-1.0".into()]).unwrap_err();
+        assert_eq!(e.key, "task.kp");
+    }
+}
