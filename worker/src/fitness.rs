@@ -189,7 +189,7 @@ pub fn walked_every_window(t: &Trajectory) -> bool {
     let n = t.records.len();
     let w = ((WALK_WINDOW_SECONDS / t.dt).round() as usize).clamp(1, n);
     let mut starts: Vec<usize> = (0..n / w).map(|k| k * w).collect();
-    if n % w != 0 {
+    if !n.is_multiple_of(w) {
         starts.push(n - w);
     }
     starts.iter().all(|&s| {
