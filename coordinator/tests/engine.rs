@@ -59,6 +59,21 @@ proptest! {
     }
 
     #[test]
+    fn the_champion_is_never_lost(seed in any::<u64>(), reference in any::<bool>()) {
+        // A fitness that is a function of the genome alone: the best can only stay or rise.
+        let preset = if reference { Preset::Reference } else { Preset::Canonical };
+        let fitness = |g: &Genome| g.connections.iter().map(|c| c.weight.abs().min(3.0)).sum::<f64>() - g.hidden_count() as f64;
+        let mut p = Population::new(busy_config(preset), 3, 2, seed);
+        let mut best = f64::NEG_INFINITY;
+        for _ in 0..12 {
+            tell_all(&mut p, |_, g| fitness(g));
+            let s = p.advance().unwrap();
+            prop_assert!(s.max_fitness >= best, "{} then {}", best, s.max_fitness);
+            best = s.max_fitness;
+        }
+    }
+
+    #[test]
     fn distance_is_symmetric_and_zero_on_self(seed in any::<u64>()) {
         let config = busy_config(Preset::Canonical);
         let mut p = Population::new(config.clone(), 3, 2, seed);
@@ -284,4 +299,29 @@ fn a_saved_population_seeds_new_runs() {
         Population::from_genomes(busy_config(Preset::Reference), broken, 1),
         Err(EngineError::BadSeedPopulation(_))
     ));
+}
+
+#[test]
+fn target_species_holds_the_count_near_its_target() {
+    let mut config = busy_config(Preset::Canonical);
+    config.population_size = 150;
+    config.target_species = 10;
+    let mut counts = Vec::new();
+    let mut p = Population::new(config, 3, 2, 11);
+    for _ in 0..60 {
+        tell_all(&mut p, noisy(11));
+        counts.push(p.advance().unwrap().species.len());
+    }
+    // After a burn-in (the radius moves by 10 % a generation from 3.0), within +-40 %.
+    let settled = &counts[30..];
+    assert!(settled.iter().all(|&n| (6..=14).contains(&n)), "{counts:?}");
+    let mean = settled.iter().sum::<usize>() as f64 / settled.len() as f64;
+    assert!((mean - 10.0).abs() <= 2.0, "mean {mean}: {counts:?}");
+    // Without a target the same run keeps its fixed radius.
+    let mut fixed = busy_config(Preset::Canonical);
+    fixed.population_size = 150;
+    let mut q = Population::new(fixed, 3, 2, 11);
+    tell_all(&mut q, noisy(11));
+    q.advance().unwrap();
+    assert_eq!(q.threshold(), 3.0);
 }

@@ -148,8 +148,15 @@ pub struct NeatConfig {
     /// taken as 1 while that genome has fewer genes than this (the 2002 paper: 20; the
     /// reference always divides: 0).
     pub normalize_min_genes: usize,
-    /// `delta_t` (canonical) / `delta_max` (reference): the species radius.
+    /// `delta_t` (canonical) / `delta_max` (reference): the species radius (the first
+    /// generation's, when `target_species` adapts it).
     pub compatibility_threshold: f64,
+    /// Adaptive speciation: after each speciation the threshold is multiplied by
+    /// `1 + threshold_step` when there are more species than this, by
+    /// `1 / (1 + threshold_step)` when there are fewer (0: a fixed threshold).
+    pub target_species: usize,
+    /// The relative step of adaptive speciation (see `target_species`).
+    pub threshold_step: f64,
     /// How a genome is matched against a species.
     pub speciation: SpeciationRule,
 
@@ -171,6 +178,10 @@ pub struct NeatConfig {
     pub stagnation_generations: u32,
     /// Canonical scheme: this many best species are never removed for stagnation.
     pub species_elitism: usize,
+    /// The best genome of a generation is copied unchanged into the next (both schemes;
+    /// the reference scheme always keeps it among its survivors). Canonical NEAT's
+    /// per-species elitism alone loses it when its species is small.
+    pub keep_champion: bool,
     /// Canonical scheme: champions copied unchanged from each large enough species.
     pub elitism: usize,
     /// Canonical scheme: a species needs at least this many members for its champions
@@ -243,6 +254,8 @@ impl NeatConfig {
                 weight_coefficient: 0.4,
                 normalize_min_genes: 0,
                 compatibility_threshold: 0.25,
+                target_species: 0,
+                threshold_step: 0.1,
                 speciation: SpeciationRule::AllMembers,
                 reproduction: ReproductionScheme::Reference,
                 min_offspring: 1,
@@ -251,6 +264,7 @@ impl NeatConfig {
                 fitness_sharing: false,
                 stagnation_generations: 15,
                 species_elitism: 1,
+                keep_champion: true,
                 elitism: 1,
                 elitism_min_species_size: 6,
                 survival_threshold: 0.2,
@@ -292,6 +306,8 @@ impl NeatConfig {
                 weight_coefficient: 0.4,
                 normalize_min_genes: 20,
                 compatibility_threshold: 3.0,
+                target_species: 0,
+                threshold_step: 0.1,
                 speciation: SpeciationRule::Representative,
                 reproduction: ReproductionScheme::Canonical,
                 min_offspring: 1,
@@ -300,6 +316,7 @@ impl NeatConfig {
                 fitness_sharing: true,
                 stagnation_generations: 15,
                 species_elitism: 1,
+                keep_champion: true,
                 elitism: 1,
                 elitism_min_species_size: 6,
                 survival_threshold: 0.2,
@@ -419,6 +436,13 @@ impl NeatConfig {
         non_negative("weight_coefficient", self.weight_coefficient, 1.0e3)?;
         count("normalize_min_genes", self.normalize_min_genes, 0, 1_000_000)?;
         non_negative("compatibility_threshold", self.compatibility_threshold, 1.0e6)?;
+        count("target_species", self.target_species, 0, 100_000)?;
+        if !(self.threshold_step > 0.0 && self.threshold_step <= 1.0) {
+            return Err(ConfigError::new(
+                key("threshold_step"),
+                format!("must be in (0, 1], got {}", self.threshold_step),
+            ));
+        }
         count("min_offspring", self.min_offspring, 0, 10_000)?;
         count("max_offspring", self.max_offspring, 1, 10_000)?;
         if self.min_offspring > self.max_offspring {

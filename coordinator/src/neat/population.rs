@@ -13,7 +13,7 @@
 use super::config::{FitnessDirection, NeatConfig, ReproductionScheme};
 use super::mutation::symmetric;
 use super::reproduction::{self, Extinction};
-use super::species::{Species, speciate};
+use super::species::{Species, adapt_threshold, speciate};
 use neatwalk_shared::{ConnectionGene, Genome, InnovationRegistry, seed::evaluation_seed};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -86,6 +86,10 @@ pub struct Population {
     next_species_id: u64,
     /// The best genome of any finished generation, with its fitness.
     best: Option<(Member, f64)>,
+    /// The species radius of the next speciation when it adapts (`target_species`);
+    /// `None`: the configured one (states saved before adaptive speciation read so).
+    #[serde(default)]
+    threshold: Option<f64>,
 }
 
 impl Population {
@@ -104,6 +108,7 @@ impl Population {
             next_genome_id: 0,
             next_species_id: 0,
             best: None,
+            threshold: None,
         };
         let genomes = p.fresh_genomes(num_inputs, num_outputs);
         p.open_generation(genomes);
@@ -135,6 +140,7 @@ impl Population {
             next_genome_id: 0,
             next_species_id: 0,
             best: None,
+            threshold: None,
         };
         p.open_generation(genomes);
         Ok(p)
@@ -159,7 +165,11 @@ impl Population {
 
     fn open_generation(&mut self, genomes: Vec<Genome>) {
         let refs: Vec<&Genome> = genomes.iter().collect();
-        speciate(&refs, &mut self.species, &self.config, self.generation, &mut self.next_species_id);
+        let threshold = self.threshold();
+        speciate(&refs, &mut self.species, &self.config, threshold, self.generation, &mut self.next_species_id);
+        if self.config.target_species > 0 {
+            self.threshold = Some(adapt_threshold(threshold, self.species.len(), &self.config));
+        }
         let mut species_of = vec![0u64; genomes.len()];
         for s in &self.species {
             for &m in &s.members {
@@ -175,6 +185,11 @@ impl Population {
                 Member { id, genome, species, fitness: None }
             })
             .collect();
+    }
+
+    /// The species radius the next speciation uses.
+    pub fn threshold(&self) -> f64 {
+        self.threshold.unwrap_or(self.config.compatibility_threshold)
     }
 
     /// The current generation number (0 for the first).

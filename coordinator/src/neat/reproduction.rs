@@ -135,7 +135,8 @@ pub fn apportion(shares: &[f64], total: usize) -> Vec<usize> {
 /// Stagnant species are removed (the best `species_elitism` are protected); scores are
 /// shifted so the worst is 0 (so zero and negative fitness work) and, with
 /// `fitness_sharing`, divided by species size; offspring are apportioned by the summed
-/// shares; champions of large species are copied unchanged; parents come from the best
+/// shares; champions of large species are copied unchanged, and so is the population's
+/// champion with `keep_champion` (whatever its species' size); parents come from the best
 /// `survival_threshold` of each species; `mutation_only_prob` of the children are
 /// mutated clones, the rest crossovers (with `interspecies_mating_prob` taking the second
 /// parent from another species), then mutated.
@@ -174,13 +175,20 @@ pub fn canonical(
         .collect();
     let mut next = Vec::with_capacity(config.population_size);
     let mut mutator = Mutator { config, registry, rng };
+    // The population's champion (the first best): copied as its species' first elite.
+    let champion = (0..scores.len()).reduce(|best, m| if scores[m] > scores[best] { m } else { best });
+    let mut champion_kept = false;
     for (si, s) in alive.iter().enumerate() {
         let quota = quotas[si];
         if quota == 0 {
             continue;
         }
         let pool = &pools[si];
-        let elites = if s.members.len() >= config.elitism_min_species_size { config.elitism.min(quota) } else { 0 };
+        let mut elites = if s.members.len() >= config.elitism_min_species_size { config.elitism.min(quota) } else { 0 };
+        if config.keep_champion && champion.is_some_and(|c| s.members.contains(&c)) {
+            elites = elites.max(1);
+            champion_kept = true;
+        }
         let best = ranked(s, scores);
         next.extend(best.iter().take(elites).map(|&m| genomes[m].clone()));
         for _ in elites..quota {
@@ -207,6 +215,14 @@ pub fn canonical(
             mutator.mutate(&mut child);
             next.push(child);
         }
+    }
+    // Its species got no offspring (or went): the champion takes the last child's place.
+    if config.keep_champion
+        && !champion_kept
+        && let Some(c) = champion
+    {
+        next.pop();
+        next.push(genomes[c].clone());
     }
     // Representatives for the next speciation: a random member of this generation.
     for s in alive.iter_mut() {

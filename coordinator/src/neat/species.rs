@@ -29,19 +29,33 @@ pub struct Species {
     pub last_improved: u64,
 }
 
-/// Places every genome of a new generation into `species`, creating species as needed
-/// and dropping the ones left empty. Deterministic: genomes and species in order.
+/// The next generation's species radius under adaptive speciation: one relative step
+/// towards `target` species (more species than wanted: a wider radius), unchanged at the
+/// target or when the target is 0.
+pub fn adapt_threshold(threshold: f64, species: usize, config: &NeatConfig) -> f64 {
+    let step = 1.0 + config.threshold_step;
+    match species.cmp(&config.target_species) {
+        _ if config.target_species == 0 => threshold,
+        std::cmp::Ordering::Greater => threshold * step,
+        std::cmp::Ordering::Less => threshold / step,
+        std::cmp::Ordering::Equal => threshold,
+    }
+}
+
+/// Places every genome of a new generation into `species` with the species radius
+/// `threshold`, creating species as needed and dropping the ones left empty.
+/// Deterministic: genomes and species in order.
 pub fn speciate(
     genomes: &[&Genome],
     species: &mut Vec<Species>,
     config: &NeatConfig,
+    threshold: f64,
     generation: u64,
     next_species_id: &mut u64,
 ) {
     for s in species.iter_mut() {
         s.members.clear();
     }
-    let threshold = config.compatibility_threshold;
     for (index, genome) in genomes.iter().enumerate() {
         let found = species.iter().position(|s| {
             distance(genome, &s.representative, config) <= threshold
@@ -95,7 +109,7 @@ mod tests {
         let refs: Vec<&Genome> = gs.iter().collect();
         let mut species = Vec::new();
         let mut next = 0;
-        speciate(&refs, &mut species, &config, 0, &mut next);
+        speciate(&refs, &mut species, &config, config.compatibility_threshold, 0, &mut next);
         assert_eq!(species.len(), 2);
         assert_eq!(species[0].members, vec![0, 1]);
         // Representative rule with threshold 0.6: 0.5 joins species 0 and so would 1.0
@@ -103,7 +117,7 @@ mod tests {
         config.speciation = SpeciationRule::Representative;
         config.compatibility_threshold = 1.0;
         let mut species = Vec::new();
-        speciate(&refs, &mut species, &config, 0, &mut next);
+        speciate(&refs, &mut species, &config, config.compatibility_threshold, 0, &mut next);
         assert_eq!(species.len(), 1);
         assert_eq!(species[0].members, vec![0, 1, 2]);
     }
@@ -115,10 +129,10 @@ mod tests {
         let refs: Vec<&Genome> = gs.iter().collect();
         let mut next = 0;
         let mut species = Vec::new();
-        speciate(&refs, &mut species, &config, 0, &mut next);
+        speciate(&refs, &mut species, &config, config.compatibility_threshold, 0, &mut next);
         let far = [genome(100.0)];
         let refs: Vec<&Genome> = far.iter().collect();
-        speciate(&refs, &mut species, &config, 1, &mut next);
+        speciate(&refs, &mut species, &config, config.compatibility_threshold, 1, &mut next);
         assert_eq!(species.len(), 1);
         assert_eq!(species[0].id, 1);
         assert_eq!(species[0].created, 1);
