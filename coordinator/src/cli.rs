@@ -15,13 +15,10 @@ pub struct Client {
 }
 
 impl Client {
-    /// Connects to `addr` (`http://host:port`).
-    pub async fn connect(addr: &str, token: &str) -> anyhow::Result<Client> {
-        let channel = tonic::transport::Endpoint::from_shared(addr.to_string())?
-            .connect_timeout(Duration::from_secs(5))
-            .connect()
-            .await
-            .with_context(|| format!("cannot reach the coordinator at {addr}"))?;
+    /// Connects to `addr` (`http://host:port`, or `https://` trusting the system roots
+    /// and the PEM roots in `ca`).
+    pub async fn connect(addr: &str, token: &str, ca: Option<&Path>) -> anyhow::Result<Client> {
+        let channel = neatwalk_proto::channel::connect(addr, ca).await?;
         let inner = ExperimentServiceClient::new(channel)
             .max_decoding_message_size(MAX_MESSAGE_BYTES)
             .max_encoding_message_size(MAX_MESSAGE_BYTES);
@@ -243,6 +240,7 @@ impl Embedded {
         let options = neatwalk_worker::client::WorkerOptions {
             url: self.addr.clone(),
             token: self.tokens.worker.clone(),
+            tls_ca: None,
             threads,
             name: name.to_string(),
         };
@@ -251,7 +249,7 @@ impl Embedded {
 
     /// A client with the client token.
     pub async fn client(&self) -> anyhow::Result<Client> {
-        Client::connect(&self.addr, &self.tokens.client).await
+        Client::connect(&self.addr, &self.tokens.client, None).await
     }
 
     /// Drains the workers and stops the coordinator.
@@ -274,7 +272,7 @@ impl Embedded {
 /// `workers` local workers. Returns the per-episode evaluations, in episode order.
 pub async fn evaluate(
     source: &str,
-    remote: Option<(&str, &str)>,
+    remote: Option<(&str, &str, Option<&Path>)>,
     workers: usize,
     threads: Option<usize>,
 ) -> anyhow::Result<Vec<neatwalk_shared::Evaluation>> {
@@ -295,7 +293,7 @@ pub async fn evaluate(
         Ok(episodes)
     }
     match remote {
-        Some((addr, token)) => on(&mut Client::connect(addr, token).await?, source).await,
+        Some((addr, token, ca)) => on(&mut Client::connect(addr, token, ca).await?, source).await,
         None => {
             let data = std::env::temp_dir().join(format!("neatwalk-evaluate-{}", std::process::id()));
             let _ = std::fs::remove_dir_all(&data);

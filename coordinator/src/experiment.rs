@@ -74,8 +74,10 @@ pub struct EvaluationSection {
     /// The quantile taken when `aggregate = "quantile"` (0: the worst, 0.5: the median).
     pub quantile: f64,
     /// Which seeds the episodes use: `training` (from the experiment seed, generation,
-    /// genome and episode) or `held_out` (episode `k` of every genome uses the `k`-th
-    /// held-out test seed, the set `coordinator evaluate` measures on; never train on it).
+    /// genome and episode), `shared` (from the experiment seed, generation and episode:
+    /// every genome of a generation meets the same episodes, so they are compared on
+    /// equal terms), or `held_out` (episode `k` of every genome uses the `k`-th held-out
+    /// test seed, the set `coordinator evaluate` measures on; never train on it).
     pub seeds: SeedSet,
 }
 
@@ -85,6 +87,7 @@ pub struct EvaluationSection {
 pub enum SeedSet {
     #[default]
     Training,
+    Shared,
     HeldOut,
 }
 
@@ -93,6 +96,8 @@ impl EvaluationSection {
     pub fn episode_seed(&self, experiment_seed: u64, generation: u64, genome_id: u64, episode: u32) -> u64 {
         match self.seeds {
             SeedSet::Training => neatwalk_shared::seed::episode_seed(experiment_seed, generation, genome_id, episode),
+            // Genome ids start at 0 and only grow: "genome" u64::MAX is nobody's.
+            SeedSet::Shared => neatwalk_shared::seed::episode_seed(experiment_seed, generation, u64::MAX, episode),
             SeedSet::HeldOut => neatwalk_shared::seed::test_seed(u64::from(episode)),
         }
     }

@@ -17,6 +17,9 @@ struct Cli {
     /// `evaluate`, it runs there instead of on an embedded coordinator.
     #[arg(long, global = true, env = "NEATWALK_ADDR")]
     addr: Option<String>,
+    /// PEM file of CA certificates to trust for an https:// --addr (besides the system's).
+    #[arg(long, global = true, env = "NEATWALK_TLS_CA")]
+    tls_ca: Option<PathBuf>,
     /// Client token for client commands (or NEATWALK_CLIENT_TOKEN).
     #[arg(long, global = true, env = "NEATWALK_CLIENT_TOKEN", hide_env_values = true)]
     token: Option<String>,
@@ -230,7 +233,7 @@ async fn main() -> anyhow::Result<()> {
         }
         Command::Submit { ref experiment, ref population } => {
             let text = read_experiment(experiment, population.as_deref())?;
-            let id = Client::connect(&addr, &token()?).await?.submit(&text).await?;
+            let id = Client::connect(&addr, &token()?, cli.tls_ca.as_deref()).await?.submit(&text).await?;
             println!("{id}");
         }
         Command::Sweep { ref experiment, ref population, workers, threads, ref out, submit, seeds, ref values } => {
@@ -245,7 +248,7 @@ async fn main() -> anyhow::Result<()> {
             let variants = neatwalk_coordinator::sweep::expand(&source)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", experiment.display()))?;
             if submit {
-                let mut client = Client::connect(&addr, &token()?).await?;
+                let mut client = Client::connect(&addr, &token()?, cli.tls_ca.as_deref()).await?;
                 for v in &variants {
                     println!("{}  {}  seed {}", client.submit(&v.source).await?, v.setting, v.seed);
                 }
@@ -259,20 +262,22 @@ async fn main() -> anyhow::Result<()> {
             }
         }
         Command::Watch { ref id } => {
-            let e = Client::connect(&addr, &token()?).await?.watch(id, false).await?;
+            let e = Client::connect(&addr, &token()?, cli.tls_ca.as_deref()).await?.watch(id, false).await?;
             print_summary(&e, false);
         }
         Command::Status { ref id, json } => {
-            print_summary(&Client::connect(&addr, &token()?).await?.get(id).await?, json)
+            print_summary(&Client::connect(&addr, &token()?, cli.tls_ca.as_deref()).await?.get(id).await?, json)
         }
         Command::List => {
-            for e in Client::connect(&addr, &token()?).await?.list().await? {
+            for e in Client::connect(&addr, &token()?, cli.tls_ca.as_deref()).await?.list().await? {
                 print_summary(&e, false);
             }
         }
-        Command::Cancel { ref id } => print_summary(&Client::connect(&addr, &token()?).await?.cancel(id).await?, false),
+        Command::Cancel { ref id } => {
+            print_summary(&Client::connect(&addr, &token()?, cli.tls_ca.as_deref()).await?.cancel(id).await?, false)
+        }
         Command::Best { ref id, ref out } => {
-            let mut client = Client::connect(&addr, &token()?).await?;
+            let mut client = Client::connect(&addr, &token()?, cli.tls_ca.as_deref()).await?;
             let task = client.get(id).await?.task;
             let r = client.best(id).await?;
             let record = BestRecord {
@@ -295,18 +300,14 @@ async fn main() -> anyhow::Result<()> {
             let eval = evaluation_experiment(&source, &g, episodes, sets)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", experiment.display()))?;
             let token = if cli.addr.is_some() { Some(token()?) } else { None };
-            let remote = token.as_deref().map(|t| (addr.as_str(), t));
+            let remote = token.as_deref().map(|t| (addr.as_str(), t, cli.tls_ca.as_deref()));
             let results = neatwalk_coordinator::cli::evaluate(&eval, remote, workers, threads).await?;
             let summary = summarise(&results);
             print!("{}", summary.table());
             println!("{}", serde_json::to_string(&summary)?);
         }
         Command::Health => {
-            let channel = tonic::transport::Endpoint::from_shared(addr.clone())?
-                .connect_timeout(std::time::Duration::from_secs(3))
-                .connect()
-                .await
-                .with_context(|| format!("cannot reach {addr}"))?;
+            let channel = neatwalk_proto::channel::connect(&addr, cli.tls_ca.as_deref()).await?;
             let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
             let r = health.check(tonic_health::pb::HealthCheckRequest { service: String::new() }).await?.into_inner();
             if r.status != tonic_health::pb::health_check_response::ServingStatus::Serving as i32 {

@@ -4,9 +4,11 @@
 use crate::auth::{Role, Tokens};
 use crate::rpc::Coordinator;
 use crate::store::Store;
+use anyhow::{Context, bail};
 use neatwalk_proto::v1::experiment_service_server::ExperimentServiceServer;
 use neatwalk_proto::v1::worker_service_server::WorkerServiceServer;
-use std::path::PathBuf;
+use rustls_pki_types::pem::PemObject;
+use std::path::{Path, PathBuf};
 use tokio::net::TcpListener;
 use tonic::service::interceptor::InterceptedService;
 
@@ -34,6 +36,35 @@ fn incoming(listener: TcpListener) -> impl tokio_stream::Stream<Item = std::io::
     })
 }
 
+/// Reads and checks a PEM certificate chain and its private key, so that a garbage or
+/// mismatched pair is refused at start-up, naming the file, not at the first handshake.
+pub fn tls_identity(cert: &Path, key: &Path) -> anyhow::Result<tonic::transport::ServerTlsConfig> {
+    let read = |p: &Path, what: &str, marker: &str| -> anyhow::Result<Vec<u8>> {
+        let bytes = std::fs::read(p).with_context(|| format!("--tls-{what} {}: cannot read", p.display()))?;
+        if !String::from_utf8_lossy(&bytes).contains(marker) {
+            bail!("--tls-{what} {}: no PEM {what} in the file", p.display());
+        }
+        Ok(bytes)
+    };
+    let (c, k) = (read(cert, "cert", "-----BEGIN CERTIFICATE-----")?, read(key, "key", "PRIVATE KEY-----")?);
+    // rustls checks that the key is the certificate's and that both parse. The provider is
+    // ring's, the one tonic's `tls-ring` serves with (deprecated in rustls 0.23.48 for its
+    // lack of post-quantum key exchange, which a check of a key pair does not use).
+    let certs: Vec<_> = rustls_pki_types::CertificateDer::pem_slice_iter(&c)
+        .collect::<Result<_, _>>()
+        .map_err(|e| anyhow::anyhow!("--tls-cert {}: {e}", cert.display()))?;
+    let private = rustls_pki_types::PrivateKeyDer::from_pem_slice(&k)
+        .map_err(|e| anyhow::anyhow!("--tls-key {}: {e}", key.display()))?;
+    #[allow(deprecated)]
+    let provider = tokio_rustls::rustls::crypto::ring::default_provider();
+    tokio_rustls::rustls::ServerConfig::builder_with_provider(std::sync::Arc::new(provider))
+        .with_safe_default_protocol_versions()?
+        .with_no_client_auth()
+        .with_single_cert(certs, private)
+        .map_err(|e| anyhow::anyhow!("--tls-cert {} / --tls-key {}: {e}", cert.display(), key.display()))?;
+    Ok(tonic::transport::ServerTlsConfig::new().identity(tonic::transport::Identity::from_pem(c, k)))
+}
+
 /// Opens the store, resumes its experiments, and serves on `listener` until `shutdown`
 /// resolves.
 pub async fn serve(
@@ -51,10 +82,14 @@ pub async fn serve(
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<ExperimentServiceServer<Coordinator>>().await;
     health_reporter.set_serving::<WorkerServiceServer<Coordinator>>().await;
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(neatwalk_proto::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()?;
+    // Both reflection versions: grpcurl speaks v1, grpcio-reflection and older tools v1alpha.
+    let reflection = || {
+        tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(neatwalk_proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let reflection_v1 = reflection().build_v1()?;
+    let reflection_v1alpha = reflection().build_v1alpha()?;
     let (client_tokens, worker_tokens) = (options.tokens.clone(), options.tokens.clone());
     let experiments = InterceptedService::new(
         ExperimentServiceServer::new(coordinator.clone())
@@ -70,13 +105,13 @@ pub async fn serve(
     );
     let mut builder = tonic::transport::Server::builder();
     if let Some((cert, key)) = &options.tls {
-        let identity = tonic::transport::Identity::from_pem(std::fs::read(cert)?, std::fs::read(key)?);
-        builder = builder.tls_config(tonic::transport::ServerTlsConfig::new().identity(identity))?;
+        builder = builder.tls_config(tls_identity(cert, key)?)?;
     }
     tracing::info!(addr = %listener.local_addr()?, data = %options.data_dir.display(), "coordinator serving");
     builder
         .add_service(health)
-        .add_service(reflection)
+        .add_service(reflection_v1)
+        .add_service(reflection_v1alpha)
         .add_service(workers)
         .add_service(experiments)
         .serve_with_incoming_shutdown(incoming(listener), shutdown)

@@ -6,11 +6,14 @@
 //! | [`v1`] | the generated messages, clients and servers |
 //! | [`FILE_DESCRIPTOR_SET`] | the descriptor set served by gRPC reflection |
 //! | [`genome_to_proto`], [`genome_from_proto`] | genome conversions |
+//! | [`channel`] | reaching a coordinator, plainly or over TLS with a private CA |
 
 #[allow(clippy::all, missing_docs)]
 pub mod v1 {
     tonic::include_proto!("neatwalk.v1");
 }
+
+pub mod channel;
 
 /// The encoded descriptor set of the API, for tonic-reflection.
 pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("neatwalk_descriptor");

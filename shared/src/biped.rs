@@ -229,6 +229,10 @@ pub struct PerturbationConfig {
     pub push_rate_hz: f64,
     /// Largest push impulse (N s), drawn uniformly in `[-push_impulse, push_impulse]`.
     pub push_impulse: f64,
+    /// Growth of the largest push over the episode (N s per simulated second): at time `t`
+    /// pushes reach `push_impulse + push_growth * t`. With it, the time a controller
+    /// survives measures the largest push it withstands (a graded training signal).
+    pub push_growth: f64,
     /// Uneven ground: one continuous height field whose vertices, every `ground_segment`
     /// metres, have heights drawn uniformly in `[-ground_roughness, ground_roughness]`
     /// (m; 0: the flat ground). The first 0.5 m ahead of the start are flat.
@@ -327,6 +331,7 @@ impl Default for PerturbationConfig {
         PerturbationConfig {
             push_rate_hz: 0.0,
             push_impulse: 20.0,
+            push_growth: 0.0,
             ground_roughness: 0.0,
             ground_segment: 0.5,
             friction_scale: [1.0, 1.0],
@@ -434,6 +439,12 @@ impl BipedConfig {
             "perturbation.push_impulse",
             "in [0, 1e4]",
             p.push_impulse.to_string(),
+        )?;
+        check(
+            (0.0..=1.0e3).contains(&p.push_growth),
+            "perturbation.push_growth",
+            "in [0, 1000]",
+            p.push_growth.to_string(),
         )?;
         check(
             (0.0..=0.5).contains(&p.ground_roughness),

@@ -68,32 +68,58 @@ pub struct Cluster {
     pub coordinator: Option<Proc>,
     pub workers: Vec<Proc>,
     pub lease_ms: u64,
+    /// `(certificate, key)` for `serve --tls-cert --tls-key`: the cluster then speaks https.
+    pub tls: Option<(PathBuf, PathBuf)>,
+    /// The CA clients and workers trust (`--tls-ca`).
+    pub ca: Option<PathBuf>,
 }
 
 impl Cluster {
     pub fn new(name: &str) -> Cluster {
-        Cluster { port: free_port(), data: scratch(name), coordinator: None, workers: Vec::new(), lease_ms: 10_000 }
+        Cluster {
+            port: free_port(),
+            data: scratch(name),
+            coordinator: None,
+            workers: Vec::new(),
+            lease_ms: 10_000,
+            tls: None,
+            ca: None,
+        }
     }
 
     pub fn addr(&self) -> String {
-        format!("http://127.0.0.1:{}", self.port)
+        match self.tls {
+            // The certificate names localhost.
+            Some(_) => format!("https://localhost:{}", self.port),
+            None => format!("http://127.0.0.1:{}", self.port),
+        }
     }
 
     /// Starts (or restarts) the coordinator and waits until it serves.
     pub fn start_coordinator(&mut self) -> anyhow::Result<()> {
-        let child = Command::new(bin("coordinator"))
+        let mut serve = Command::new(bin("coordinator"));
+        serve
             .args(["serve", "--listen", &format!("127.0.0.1:{}", self.port), "--data"])
             .arg(self.data.join("store"))
-            .args(["--lease-ms", &self.lease_ms.to_string()])
+            .args(["--lease-ms", &self.lease_ms.to_string()]);
+        if let Some((cert, key)) = &self.tls {
+            serve.arg("--tls-cert").arg(cert).arg("--tls-key").arg(key);
+        }
+        let child = serve
             .env("NEATWALK_CLIENT_TOKEN", CLIENT_TOKEN)
             .env("NEATWALK_WORKER_TOKEN", WORKER_TOKEN)
             // Workers log a lost stream at warn level, which the crash tests cause on purpose.
             .env("RUST_LOG", "error")
             .stdout(Stdio::null())
+            .stderr(std::fs::File::create(self.data.join("coordinator.log"))?)
             .spawn()?;
         self.coordinator = Some(Proc(child));
         let start = Instant::now();
         while start.elapsed() < Duration::from_secs(20) {
+            if let Some(status) = self.coordinator.as_mut().and_then(|c| c.0.try_wait().ok().flatten()) {
+                let log = std::fs::read_to_string(self.data.join("coordinator.log")).unwrap_or_default();
+                bail!("the coordinator exited ({status}): {log}");
+            }
             if self.cli(&["health"])?.status.success() {
                 return Ok(());
             }
@@ -104,7 +130,11 @@ impl Cluster {
 
     /// Starts one worker process.
     pub fn add_worker(&mut self, threads: usize) -> anyhow::Result<()> {
-        let child = Command::new(bin("worker"))
+        let mut worker = Command::new(bin("worker"));
+        if let Some(ca) = &self.ca {
+            worker.arg("--tls-ca").arg(ca);
+        }
+        let child = worker
             .args(["--connect", &self.addr(), "--threads", &threads.to_string()])
             .env("NEATWALK_WORKER_TOKEN", WORKER_TOKEN)
             // Workers log a lost stream at warn level, which the crash tests cause on purpose.
@@ -117,8 +147,11 @@ impl Cluster {
 
     /// Runs a client command of the coordinator binary.
     pub fn cli(&self, args: &[&str]) -> anyhow::Result<Output> {
-        Ok(Command::new(bin("coordinator"))
-            .args(["--addr", &self.addr()])
+        let mut c = Command::new(bin("coordinator"));
+        if let Some(ca) = &self.ca {
+            c.arg("--tls-ca").arg(ca);
+        }
+        Ok(c.args(["--addr", &self.addr()])
             .args(args)
             .env("NEATWALK_CLIENT_TOKEN", CLIENT_TOKEN)
             .env("RUST_LOG", "error")

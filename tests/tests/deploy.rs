@@ -210,3 +210,41 @@ fn both_binaries_print_their_version_with_the_git_revision() {
         );
     }
 }
+
+/// The certificate paths a TLS command line names all lie under `mount`.
+fn certs_under(args: &[String], mount: &str) {
+    for f in ["--tls-cert", "--tls-key", "--tls-ca"] {
+        if let Some(i) = args.iter().position(|a| a == f) {
+            assert!(args[i + 1].starts_with(mount), "{f} {} is not under {mount}", args[i + 1]);
+        }
+    }
+}
+
+#[test]
+fn the_tls_overlays_mount_the_certificates_they_name() {
+    let compose = yaml(&deploy_dir().join("docker-compose.tls.yml"));
+    for service in ["coordinator", "worker"] {
+        let svc = &compose["services"][service];
+        let args = strings(&svc["command"]);
+        assert_flags_exist(&args);
+        // `${NEATWALK_CERTS:-./certs}:/certs:ro`: the container path is second from the right.
+        let mount = s(&svc["volumes"][0]).rsplit(':').nth(1).unwrap().to_string();
+        certs_under(&args, &mount);
+        let connect = args.iter().position(|a| a == "--connect").map(|i| &args[i + 1]);
+        assert!(connect.is_none_or(|u| u.starts_with("https://")), "{service}: {connect:?}");
+    }
+    let health = strings(&compose["services"]["coordinator"]["healthcheck"]["test"]);
+    assert_flags_exist(&health[1..]);
+    for (file, container) in [("coordinator.yaml", "coordinator"), ("worker.yaml", "worker")] {
+        let patch = yaml(&deploy_dir().join("k8s-tls").join(file));
+        let spec = &patch["spec"]["template"]["spec"];
+        let c = &spec["containers"][0];
+        assert_eq!(s(&c["name"]), container);
+        let args = strings(&c["args"]);
+        assert_flags_exist(&args);
+        let mount = &c["volumeMounts"][0];
+        assert_eq!(s(&mount["name"]), s(&spec["volumes"][0]["name"]));
+        certs_under(&args, s(&mount["mountPath"]));
+        assert_eq!(s(&spec["volumes"][0]["secret"]["secretName"]), "neatwalk-tls");
+    }
+}

@@ -309,3 +309,39 @@ fn the_results_folder_has_its_files_and_the_plot_matches_the_stats() {
         serde_json::from_str(&std::fs::read_to_string(dir.join("population-final.json")).unwrap()).unwrap();
     assert_eq!(population.len(), 150);
 }
+
+#[test]
+fn reflection_v1_and_v1alpha_list_the_services() {
+    use tonic_reflection::pb::{v1, v1alpha};
+    let mut c = Cluster::new("reflection");
+    c.start_coordinator().unwrap();
+    runtime().block_on(async {
+        let channel = tonic::transport::Endpoint::from_shared(c.addr()).unwrap().connect().await.unwrap();
+        let mut a = v1::server_reflection_client::ServerReflectionClient::new(channel.clone());
+        let req = v1::ServerReflectionRequest {
+            message_request: Some(v1::server_reflection_request::MessageRequest::ListServices(String::new())),
+            ..Default::default()
+        };
+        let mut stream = a.server_reflection_info(tokio_stream::iter(vec![req])).await.unwrap().into_inner();
+        let Some(v1::server_reflection_response::MessageResponse::ListServicesResponse(list)) =
+            stream.message().await.unwrap().unwrap().message_response
+        else {
+            panic!("v1: not a service list")
+        };
+        let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
+        assert!(names.contains(&"neatwalk.v1.ExperimentService".to_string()), "{names:?}");
+        let mut b = v1alpha::server_reflection_client::ServerReflectionClient::new(channel);
+        let req = v1alpha::ServerReflectionRequest {
+            message_request: Some(v1alpha::server_reflection_request::MessageRequest::ListServices(String::new())),
+            ..Default::default()
+        };
+        let mut stream = b.server_reflection_info(tokio_stream::iter(vec![req])).await.unwrap().into_inner();
+        let Some(v1alpha::server_reflection_response::MessageResponse::ListServicesResponse(list)) =
+            stream.message().await.unwrap().unwrap().message_response
+        else {
+            panic!("v1alpha: not a service list")
+        };
+        let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
+        assert!(names.contains(&"neatwalk.v1.WorkerService".to_string()), "{names:?}");
+    });
+}

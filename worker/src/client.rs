@@ -13,7 +13,6 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::{mpsc, watch};
-use tonic::transport::{Channel, Endpoint};
 
 /// How a worker connects and works.
 #[derive(Clone, Debug)]
@@ -21,6 +20,8 @@ pub struct WorkerOptions {
     /// `http://host:port` (or `https://`).
     pub url: String,
     pub token: String,
+    /// PEM roots to trust for an `https://` URL, besides the system's.
+    pub tls_ca: Option<std::path::PathBuf>,
     pub threads: usize,
     /// A name for the coordinator's logs.
     pub name: String,
@@ -79,15 +80,6 @@ pub fn heartbeat_interval(lease_ms: u64) -> Duration {
     Duration::from_millis((lease_ms / 4).clamp(10, 1000))
 }
 
-async fn connect(url: &str) -> Result<Channel, tonic::transport::Error> {
-    Endpoint::from_shared(url.to_string())?
-        .connect_timeout(Duration::from_secs(5))
-        .tcp_nodelay(true)
-        .http2_keep_alive_interval(Duration::from_secs(10))
-        .connect()
-        .await
-}
-
 fn message(m: worker_message::Message) -> v1::WorkerMessage {
     v1::WorkerMessage { message: Some(m) }
 }
@@ -118,7 +110,7 @@ pub async fn run(options: WorkerOptions, mut shutdown: watch::Receiver<bool>) ->
 
 /// One stream: hello, credit, then assignments until the stream ends or we drain.
 async fn session(options: &WorkerOptions, mut shutdown: watch::Receiver<bool>) -> anyhow::Result<()> {
-    let channel = connect(&options.url).await?;
+    let channel = neatwalk_proto::channel::connect(&options.url, options.tls_ca.as_deref()).await?;
     let token: tonic::metadata::MetadataValue<_> = format!("Bearer {}", options.token).parse()?;
     let mut client = WorkerServiceClient::with_interceptor(channel, move |mut r: tonic::Request<()>| {
         r.metadata_mut().insert("authorization", token.clone());

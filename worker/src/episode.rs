@@ -108,7 +108,8 @@ pub fn run_episode_in(
             episode.set_targets(&targets);
         }
         if push_probability > 0.0 && rng.random_bool(push_probability) {
-            let impulse = config.perturbation.push_impulse;
+            let p = &config.perturbation;
+            let impulse = p.push_impulse + p.push_growth * step as f64 * t.dt;
             episode.push_torso(rng.random_range(-impulse..=impulse));
         }
         if let Some(every) = options.frame_every

@@ -20,6 +20,9 @@ struct Cli {
     /// File holding the worker token (else NEATWALK_WORKER_TOKEN).
     #[arg(long)]
     token_file: Option<PathBuf>,
+    /// PEM file of CA certificates to trust for an https:// coordinator (besides the system's).
+    #[arg(long, env = "NEATWALK_TLS_CA")]
+    tls_ca: Option<PathBuf>,
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -93,5 +96,5 @@ async fn main() -> anyhow::Result<()> {
         tokio::select! { _ = tokio::signal::ctrl_c() => {}, _ = term.recv() => {} }
         let _ = tx.send(true);
     });
-    run(WorkerOptions { url, token, threads, name }, rx).await
+    run(WorkerOptions { url, token, tls_ca: cli.tls_ca, threads, name }, rx).await
 }
