@@ -227,6 +227,7 @@ impl Embedded {
             tokens: tokens.clone(),
             tls: None,
             lease: crate::rpc::DEFAULT_LEASE,
+            metrics: None,
         };
         let server = tokio::spawn(serve(listener, options, async move {
             let _ = stop_rx.await;
@@ -311,11 +312,15 @@ pub async fn evaluate(
     }
 }
 
-/// Reads an experiment file and, with `population`, inlines a `population-final.json` as
-/// its seed population (`[initial_population]`).
+/// Reads an experiment file, inlines the URDF it names (relative to the file's folder)
+/// and, with `population`, a `population-final.json` as its seed population
+/// (`[initial_population]`).
 pub fn read_experiment(experiment: &Path, population: Option<&Path>) -> anyhow::Result<String> {
     let source =
         std::fs::read_to_string(experiment).with_context(|| format!("cannot read {}", experiment.display()))?;
+    let base = experiment.parent().unwrap_or(Path::new("."));
+    let source = crate::experiment::with_urdf_inlined(&source, crate::experiment::UrdfSource::Local(base))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", experiment.display()))?;
     let Some(p) = population else { return Ok(source) };
     let json = std::fs::read_to_string(p).with_context(|| format!("--population: cannot read {}", p.display()))?;
     crate::experiment::with_initial_population(&source, &json).map_err(|e| anyhow::anyhow!("--population: {e}"))

@@ -20,6 +20,8 @@
 //! penalty_fitness = 0.0   # given to an episode that failed on 3 distinct workers
 //! episodes = 1            # episodes per genome, each its own seed and its own job
 //! aggregate = "mean"      # mean, min or quantile (with quantile = q)
+//! seeds = "training"      # training, shared or held_out
+//! validation_episodes = 0 # pick the run's best on this many validation episodes
 //!
 //! [initial_population]   # optional: generation 0 from saved genomes instead of fresh ones
 //! genomes_json = '[...]' # a results folder's population-final.json, inlined by the
@@ -33,6 +35,10 @@ use crate::neat::{ConfigError, NeatConfig};
 use neatwalk_shared::biped::BipedConfig;
 use neatwalk_worker::registry::{self, TaskConfig};
 use serde::{Deserialize, Serialize};
+
+/// Longest experiment name: names are listed by `ListExperiments`, whose reply must fit
+/// one message whatever the names are.
+pub const MAX_NAME_BYTES: usize = 200;
 
 /// `[experiment]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -79,6 +85,12 @@ pub struct EvaluationSection {
     /// equal terms), or `held_out` (episode `k` of every genome uses the `k`-th held-out
     /// test seed, the set `coordinator evaluate` measures on; never train on it).
     pub seeds: SeedSet,
+    /// Validation episodes (0: off). With randomised episodes the highest training score
+    /// is the luckiest draw, not the best controller: when this is set, the results folder
+    /// runs every generation's best on this many validation episodes (seeds of their own,
+    /// neither training nor held-out) and the one with the highest aggregate becomes the
+    /// run's best (`best.json`, `network.svg`, the generalisation table).
+    pub validation_episodes: u32,
 }
 
 /// The seeds of a run's episodes.
@@ -109,6 +121,7 @@ impl Default for EvaluationSection {
             penalty_fitness: 0.0,
             max_attempts: 3,
             episodes: 1,
+            validation_episodes: 0,
             aggregate: Aggregate::Mean,
             quantile: 0.5,
             seeds: SeedSet::Training,
@@ -163,6 +176,47 @@ pub fn with_initial_population(source: &str, population_json: &str) -> Result<St
     Ok(toml::to_string(&table).expect("a TOML table serialises"))
 }
 
+/// Where a relative `task.urdf` is read from, and which paths are allowed.
+#[derive(Debug, Clone, Copy)]
+pub enum UrdfSource<'a> {
+    /// The CLI: the user's own files, a relative path taken from the experiment file's folder.
+    Local(&'a std::path::Path),
+    /// A coordinator reading for a remote client: only relative paths inside this folder
+    /// (its `--data`), so a client cannot make it read `/dev/zero`, a FIFO or `/etc/passwd`.
+    Confined(&'a std::path::Path),
+}
+
+/// Puts the content of the file `[task] urdf` names into `[task] urdf_text`, so the
+/// experiment is self-contained: no worker, no resume and no report needs the file again.
+/// A source without `task.urdf`, or with `urdf_text` already, is returned unchanged.
+pub fn with_urdf_inlined(source: &str, from: UrdfSource<'_>) -> Result<String, ConfigError> {
+    use std::path::{Component, Path};
+    let mut table = parse_table(source)?;
+    let Some(task) = table.get_mut("task").and_then(toml::Value::as_table_mut) else { return Ok(source.to_string()) };
+    let path = match task.get("urdf") {
+        Some(toml::Value::String(p)) if !p.is_empty() && !task.contains_key("urdf_text") => p.clone(),
+        _ => return Ok(source.to_string()),
+    };
+    let relative = Path::new(&path);
+    let full = match from {
+        UrdfSource::Local(_) if relative.is_absolute() => relative.to_path_buf(),
+        UrdfSource::Local(base) => base.join(relative),
+        UrdfSource::Confined(base) => {
+            if !relative.components().all(|c| matches!(c, Component::Normal(_))) {
+                return Err(ConfigError::new(
+                    "task.urdf",
+                    "a coordinator reads only relative paths inside its --data folder (no `/`, `..`); \
+                     send the file's content as task.urdf_text (the CLI does)",
+                ));
+            }
+            base.join(relative)
+        }
+    };
+    let text = neatwalk_worker::task::read_urdf(&full).map_err(|e| ConfigError::new("task.urdf", e.problem()))?;
+    task.insert("urdf_text".into(), toml::Value::String(text));
+    Ok(toml::to_string(&table).expect("a TOML table serialises"))
+}
+
 fn section<T: serde::de::DeserializeOwned>(table: &toml::Table, key: &str) -> Result<Option<T>, ConfigError> {
     match table.get(key) {
         None => Ok(None),
@@ -196,6 +250,15 @@ impl Experiment {
         if budget.generations.is_none() && budget.fitness_target.is_none() {
             return Err(ConfigError::new("budget", "give budget.generations and/or budget.fitness_target"));
         }
+        if experiment.name.len() > MAX_NAME_BYTES || experiment.name.chars().any(char::is_control) {
+            return Err(ConfigError::new(
+                "experiment.name",
+                format!(
+                    "must be at most {MAX_NAME_BYTES} bytes without control characters, got {} bytes",
+                    experiment.name.len()
+                ),
+            ));
+        }
         if budget.generations == Some(0) {
             return Err(ConfigError::new("budget.generations", "must be at least 1"));
         }
@@ -216,6 +279,12 @@ impl Experiment {
             return Err(ConfigError::new(
                 "evaluation.max_attempts",
                 format!("must be in [1, 100], got {}", evaluation.max_attempts),
+            ));
+        }
+        if evaluation.validation_episodes > MAX_EPISODES {
+            return Err(ConfigError::new(
+                "evaluation.validation_episodes",
+                format!("must be at most {MAX_EPISODES}, got {}", evaluation.validation_episodes),
             ));
         }
         if !(1..=MAX_EPISODES).contains(&evaluation.episodes) {
@@ -313,6 +382,56 @@ mod tests {
     const XOR: &str =
         "[experiment]\ntask = \"xor\"\nseed = 1\n[budget]\ngenerations = 10\n[neat]\npreset = \"canonical\"\n";
 
+    /// A temporary folder removed when the test ends.
+    struct TempDir(std::path::PathBuf);
+    impl TempDir {
+        fn path(&self) -> &std::path::Path {
+            &self.0
+        }
+    }
+    impl Drop for TempDir {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+
+    #[test]
+    fn a_urdf_is_read_once_from_a_regular_file() {
+        let dir = std::env::temp_dir().join(format!("neatwalk-urdf-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let dir = TempDir(dir);
+        let urdf = include_str!("../../assets/biped.urdf");
+        std::fs::write(dir.path().join("robot.urdf"), urdf).unwrap();
+        let source = "[experiment]\ntask = \"biped-stand\"\nseed = 1\n[budget]\ngenerations = 1\n\
+                      [neat]\npreset = \"reference\"\n[task]\nurdf = \"robot.urdf\"\n";
+        // Relative to the experiment's folder (CLI) or to --data (coordinator): same result.
+        let local = with_urdf_inlined(source, UrdfSource::Local(dir.path())).unwrap();
+        let confined = with_urdf_inlined(source, UrdfSource::Confined(dir.path())).unwrap();
+        assert_eq!(local, confined);
+        let parsed = Experiment::parse(&local).unwrap();
+        assert_eq!(parsed.task.biped.as_ref().unwrap().urdf_text, urdf);
+        // Inlined once: a second pass changes nothing, even where the file no longer exists.
+        assert_eq!(with_urdf_inlined(&local, UrdfSource::Local(std::path::Path::new("/nonexistent"))).unwrap(), local);
+
+        let refused = |path: &str, from: UrdfSource<'_>| {
+            let e = with_urdf_inlined(&source.replace("robot.urdf", path), from).unwrap_err();
+            assert_eq!(e.key, "task.urdf", "{path}: {e}");
+            e.problem
+        };
+        assert!(refused("/dev/zero", UrdfSource::Local(dir.path())).contains("not a regular file"));
+        assert!(refused("/dev/zero", UrdfSource::Confined(dir.path())).contains("--data"));
+        assert!(refused("../robot.urdf", UrdfSource::Confined(dir.path())).contains("--data"));
+        assert!(refused("missing.urdf", UrdfSource::Local(dir.path())).contains("missing.urdf"));
+        std::fs::write(dir.path().join("big.urdf"), vec![b' '; neatwalk_shared::biped::MAX_URDF_BYTES + 1]).unwrap();
+        assert!(refused("big.urdf", UrdfSource::Confined(dir.path())).contains("bytes"));
+        // A FIFO is refused from its metadata: reading it would block until written.
+        let fifo = dir.path().join("fifo.urdf");
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status().map(|s| s.success()).unwrap_or(false);
+        if made {
+            assert!(refused("fifo.urdf", UrdfSource::Confined(dir.path())).contains("not a regular file"));
+        }
+    }
+
     #[test]
     fn a_good_file_parses() {
         let e = Experiment::parse(XOR).unwrap();
@@ -338,6 +457,10 @@ mod tests {
             "neat.populaton"
         );
         assert_eq!(key(&XOR.replace("generations = 10", "generations = 0")), "budget.generations");
+        let long =
+            format!("[experiment]\nname = \"{}\"\n{}", "n".repeat(MAX_NAME_BYTES + 1), &XOR["[experiment]\n".len()..]);
+        assert_eq!(key(&long), "experiment.name");
+        assert_eq!(key(&XOR.replace("seed = 1", "seed = 1\nname = \"a\\u0007b\"")), "experiment.name");
         assert_eq!(key(&format!("{XOR}[extra]\na = 1\n")), "extra");
         assert_eq!(key(&format!("{XOR}[task]\nepisode_seconds = 3.0\n")), "task");
         let walk = XOR.replace("\"xor\"", "\"biped-walk\"");

@@ -17,6 +17,7 @@
 //! | [`results`] | the results folder written from the store |
 //! | [`cli`] | the client commands and the embedded default (`coordinator run`) |
 //! | [`server`] | the gRPC server: services, health, reflection, tokens, TLS |
+//! | [`metrics`] | Prometheus metrics on a listener of their own |
 //! | [`store`] | the SQLite store and its writer thread: experiments, results, generations, engine states, the bench |
 //! | [`bench`] | the `neat-bench` runs and their summary |
 //! | [`service_bench`] | the `service-bench` measurements (dispatch, scaling, idle connections) |
@@ -30,6 +31,7 @@ pub mod experiment;
 pub mod export;
 pub mod generalisation;
 pub mod local;
+pub mod metrics;
 pub mod neat;
 pub mod plot;
 pub mod records;

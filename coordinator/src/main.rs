@@ -49,6 +49,9 @@ enum Command {
         /// Lease lifetime without a heartbeat (ms).
         #[arg(long, default_value_t = 10_000)]
         lease_ms: u64,
+        /// Serve Prometheus metrics (`GET /metrics`) on this address, e.g. 0.0.0.0:9090.
+        #[arg(long, env = "NEATWALK_METRICS_LISTEN")]
+        metrics_listen: Option<String>,
     },
     /// The embedded default: coordinator + local workers, one experiment, results to --out.
     Run {
@@ -201,6 +204,7 @@ async fn main() -> anyhow::Result<()> {
             ref tls_cert,
             ref tls_key,
             lease_ms,
+            ref metrics_listen,
         } => {
             let client = load_token(client_token_file.as_deref(), "NEATWALK_CLIENT_TOKEN")?
                 .context("no client token: --client-token-file or NEATWALK_CLIENT_TOKEN")?;
@@ -212,6 +216,14 @@ async fn main() -> anyhow::Result<()> {
             let listener =
                 tokio::net::TcpListener::bind(listen).await.with_context(|| format!("cannot listen on {listen}"))?;
             let tls = tls_cert.clone().zip(tls_key.clone());
+            let metrics = match metrics_listen {
+                Some(addr) => Some(
+                    tokio::net::TcpListener::bind(addr)
+                        .await
+                        .with_context(|| format!("--metrics-listen: cannot listen on {addr}"))?,
+                ),
+                None => None,
+            };
             serve(
                 listener,
                 ServeOptions {
@@ -219,6 +231,7 @@ async fn main() -> anyhow::Result<()> {
                     tokens: Tokens { client, worker },
                     tls,
                     lease: std::time::Duration::from_millis(lease_ms.max(100)),
+                    metrics,
                 },
                 shutdown_signal(),
             )

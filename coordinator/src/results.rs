@@ -18,8 +18,26 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 /// The metric columns of `stats.csv` (the best genome's task metrics), when present.
-const METRICS: [&str; 8] =
-    ["distance", "steps_survived", "fell", "mean_abs_pitch", "steps_right", "steps_left", "effort", "error"];
+/// With several episodes per genome, `fell` is the share that fell and the spread of
+/// distance and seconds survived over the episodes follows.
+const METRICS: [&str; 16] = [
+    "distance",
+    "steps_survived",
+    "fell",
+    "mean_abs_pitch",
+    "steps_right",
+    "steps_left",
+    "effort",
+    "error",
+    "episodes",
+    "seconds_survived",
+    "seconds_survived_min",
+    "seconds_survived_median",
+    "seconds_survived_max",
+    "distance_min",
+    "distance_median",
+    "distance_max",
+];
 
 /// Writes the results folder of `experiment_id` from the store in `data_dir`.
 ///
@@ -109,6 +127,12 @@ pub fn write(
         let genomes: Vec<_> = p.members().iter().map(|m| &m.genome).collect();
         std::fs::write(out.join("population-final.json"), serde_json::to_string(&genomes)?)?;
     }
+    let experiment = crate::experiment::Experiment::parse(&stored.source).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let validation = validate(&experiment, &generations)?;
+    if let Some(v) = &validation {
+        std::fs::write(out.join("validation.json"), serde_json::to_string_pretty(v)?)?;
+        best_overall = generations.iter().map(|(_, b)| b).find(|b| b.generation == v.chosen_generation);
+    }
     if let Some(b) = best_overall {
         std::fs::write(out.join("best.json"), serde_json::to_string_pretty(b)?)?;
         let (inputs, outputs) = crate::export::io_names(Some(&b.task), &b.genome);
@@ -140,10 +164,83 @@ pub fn write(
         "best_metrics": best_overall.map(|b| &b.metrics),
         "gait_gifs": gifs,
         "generalisation": generalisation,
+        "validation": validation.as_ref().map(|v| serde_json::json!({
+            "episodes": v.episodes,
+            "chosen_generation": v.chosen_generation,
+            "chosen_fitness": v.rows.iter().find(|r| r.generation == v.chosen_generation).map(|r| r.validation_fitness),
+        })),
     });
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     write_report(out, &stored.source, &summary, &gifs, generalisation.as_ref())?;
     Ok(summary)
+}
+
+/// Every generation's best on the run's validation episodes, and the one chosen.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Validation {
+    pub episodes: u32,
+    /// The generation whose best has the highest validation fitness (the earliest on a tie).
+    pub chosen_generation: u64,
+    pub rows: Vec<ValidationRow>,
+}
+
+/// One generation's best, scored on the validation episodes.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ValidationRow {
+    pub generation: u64,
+    pub genome_id: u64,
+    pub training_fitness: f64,
+    /// The experiment's aggregate of the validation episodes' fitnesses.
+    pub validation_fitness: f64,
+    /// Share of the validation episodes that fell.
+    pub fell: f64,
+}
+
+/// With `[evaluation] validation_episodes = V > 0` (biped tasks): each generation's best on
+/// V validation episodes (`seed::validation_seed`), the highest aggregate chosen. A genome
+/// kept unchanged over generations is run once.
+pub fn validate(
+    experiment: &crate::experiment::Experiment,
+    generations: &[(GenerationRecord, BestRecord)],
+) -> anyhow::Result<Option<Validation>> {
+    let episodes = experiment.evaluation.validation_episodes;
+    let Some(objective) = neatwalk_worker::task::Objective::from_task_name(&experiment.experiment.task) else {
+        return Ok(None);
+    };
+    if episodes == 0 || generations.is_empty() {
+        return Ok(None);
+    }
+    let task = neatwalk_worker::task::BipedTask::new(objective, experiment.task.biped.clone().unwrap_or_default())?;
+    let seeds: Vec<u64> = (0..u64::from(episodes))
+        .map(|k| neatwalk_shared::seed::validation_seed(experiment.experiment.seed, k))
+        .collect();
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut seen: std::collections::HashMap<String, (f64, f64)> = std::collections::HashMap::new();
+    let mut rows = Vec::with_capacity(generations.len());
+    for (record, best) in generations {
+        let key = serde_json::to_string(&best.genome)?;
+        let (validation_fitness, fell) = match seen.get(&key) {
+            Some(&scored) => scored,
+            None => {
+                let runs = crate::local::evaluate_episodes(&task, &best.genome, &seeds, threads);
+                let e = &experiment.evaluation;
+                let fitness = crate::episodes::aggregate(&runs, e.aggregate, e.quantile, false).fitness;
+                let fell = runs.iter().filter(|r| r.metrics.get("fell").is_some_and(|&f| f > 0.0)).count() as f64
+                    / runs.len() as f64;
+                *seen.entry(key).or_insert((fitness, fell))
+            }
+        };
+        rows.push(ValidationRow {
+            generation: record.generation,
+            genome_id: best.genome_id,
+            training_fitness: best.fitness,
+            validation_fitness,
+            fell,
+        });
+    }
+    let chosen = rows.iter().fold(&rows[0], |b, r| if r.validation_fitness > b.validation_fitness { r } else { b });
+    let chosen_generation = chosen.generation;
+    Ok(Some(Validation { episodes, chosen_generation, rows }))
 }
 
 /// Episodes of the generalisation table in every biped results folder.
@@ -191,7 +288,7 @@ fn write_gaits(
         let best = &generations[g as usize].1;
         let mut net = neatwalk_shared::Network::compile(&best.genome)?;
         // Episode 0 of the genome: the episode every run has.
-        let seed = neatwalk_shared::seed::episode_seed(experiment.experiment.seed, g, best.genome_id, 0);
+        let seed = experiment.evaluation.episode_seed(experiment.experiment.seed, g, best.genome_id, 0);
         let options = neatwalk_worker::episode::EpisodeOptions { frame_every: Some(every), ..Default::default() };
         let trajectory = task.episode(&mut net, seed, options);
         let name = format!("gait-gen-{g:04}.gif");

@@ -82,6 +82,8 @@ impl State {
 struct Shared {
     state: Mutex<State>,
     store: StoreWriter,
+    /// Where a submitted experiment's relative `task.urdf` is read from (`--data`).
+    urdf_base: std::path::PathBuf,
 }
 
 /// The coordinator: cheap to clone, shared by both services and the ticker.
@@ -107,7 +109,12 @@ pub fn invalid(e: impl std::fmt::Display) -> Status {
 impl Coordinator {
     /// Reads the store once and resumes every running experiment exactly where it stopped.
     /// A stored row that does not parse marks its experiment failed with the reason.
-    pub fn open(store: Store, domain: String, lease: Duration) -> anyhow::Result<Coordinator> {
+    pub fn open(
+        store: Store,
+        domain: String,
+        lease: Duration,
+        urdf_base: &std::path::Path,
+    ) -> anyhow::Result<Coordinator> {
         let stored = store.load()?;
         let writer = StoreWriter::spawn(store);
         let mut core = Core::new(CoreConfig { domain, lease });
@@ -197,7 +204,9 @@ impl Coordinator {
         }
         let mut state = State { core, streams: BTreeMap::new(), watchers: BTreeMap::new(), broken, next_conn: 1 };
         state.run_effects(&writer);
-        Ok(Coordinator { shared: Arc::new(Shared { state: Mutex::new(state), store: writer }) })
+        Ok(Coordinator {
+            shared: Arc::new(Shared { state: Mutex::new(state), store: writer, urdf_base: urdf_base.to_path_buf() }),
+        })
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, State> {
@@ -235,7 +244,10 @@ impl Coordinator {
                 source.len()
             )));
         }
+        let base = self.shared.urdf_base.clone();
         let (source, experiment, population) = tokio::task::spawn_blocking(move || {
+            let source = crate::experiment::with_urdf_inlined(&source, crate::experiment::UrdfSource::Confined(&base))
+                .map_err(invalid)?;
             let experiment = Experiment::parse(&source).map_err(invalid)?;
             let population = experiment.first_population();
             Ok::<_, Status>((source, experiment, population))
@@ -260,6 +272,14 @@ impl Coordinator {
             Some(run) => Ok(summary_proto(&run.summary())),
             None => state.broken.get(id).cloned().ok_or_else(|| not_found(id)),
         }
+    }
+
+    /// Waits until every store write queued so far is on disk. A run's end is visible in
+    /// memory as soon as the core decides it, its last writes a moment later: whoever is
+    /// told "finished" waits for this first, so a results folder read from the store then
+    /// has every generation.
+    async fn settled(&self) {
+        let _ = self.shared.store.read(|_| ()).await;
     }
 
     /// The core's own account (workers, bench, leases, counters) and the store's.
@@ -415,7 +435,11 @@ impl v1::experiment_service_server::ExperimentService for Coordinator {
         &self,
         request: Request<v1::GetExperimentRequest>,
     ) -> Result<Response<v1::Experiment>, Status> {
-        self.get(&request.into_inner().experiment_id).map(Response::new)
+        let experiment = self.get(&request.into_inner().experiment_id)?;
+        if experiment.state != v1::ExperimentState::Running as i32 {
+            self.settled().await;
+        }
+        Ok(Response::new(experiment))
     }
 
     async fn list_experiments(
@@ -447,6 +471,7 @@ impl v1::experiment_service_server::ExperimentService for Coordinator {
             (past, summary, state.watcher(&req.experiment_id))
         };
         let (tx, rx) = mpsc::channel(64);
+        let store = self.shared.store.clone();
         tokio::spawn(async move {
             for s in past {
                 let event = v1::ExperimentEvent { event: Some(experiment_event::Event::Generation(s)) };
@@ -455,6 +480,9 @@ impl v1::experiment_service_server::ExperimentService for Coordinator {
                 }
             }
             let ended = summary.state != v1::ExperimentState::Running as i32;
+            if ended {
+                let _ = store.read(|_| ()).await;
+            }
             let _ =
                 tx.send(Ok(v1::ExperimentEvent { event: Some(experiment_event::Event::StateChange(summary)) })).await;
             if ended {
@@ -464,6 +492,10 @@ impl v1::experiment_service_server::ExperimentService for Coordinator {
                 match live.recv().await {
                     Ok(event) => {
                         let last = matches!(&event.event, Some(experiment_event::Event::StateChange(s)) if s.state != v1::ExperimentState::Running as i32);
+                        if last {
+                            // See `settled`: the end is told once the store has it.
+                            let _ = store.read(|_| ()).await;
+                        }
                         if tx.send(Ok(event)).await.is_err() || last {
                             return;
                         }

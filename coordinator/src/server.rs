@@ -23,6 +23,8 @@ pub struct ServeOptions {
     pub tls: Option<(PathBuf, PathBuf)>,
     /// How long a lease lives without a heartbeat.
     pub lease: std::time::Duration,
+    /// Where `GET /metrics` (Prometheus) is served; `None`: nowhere.
+    pub metrics: Option<TcpListener>,
 }
 
 /// Accepted connections with Nagle's algorithm off: small result messages would
@@ -73,12 +75,22 @@ pub async fn serve(
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let store = Store::open(&options.data_dir)?;
-    let coordinator = Coordinator::open(store, neatwalk_worker::registry::determinism_domain(), options.lease)?;
+    let domain = neatwalk_worker::registry::determinism_domain();
+    let coordinator = Coordinator::open(store, domain, options.lease, &options.data_dir)?;
     // The ticker stops with the server.
-    let (stopped, stop) = tokio::sync::oneshot::channel::<()>();
+    // Dropped when the server ends, which ends the ticker and the metrics listener.
+    let (stopped, _) = tokio::sync::watch::channel(());
+    let mut stop = stopped.subscribe();
     coordinator.spawn_ticker(async move {
-        let _ = stop.await;
+        let _ = stop.changed().await;
     });
+    if let Some(metrics) = options.metrics {
+        tracing::info!(addr = %metrics.local_addr()?, "metrics serving");
+        let mut stop = stopped.subscribe();
+        tokio::spawn(crate::metrics::serve(metrics, coordinator.clone(), async move {
+            let _ = stop.changed().await;
+        }));
+    }
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<ExperimentServiceServer<Coordinator>>().await;
     health_reporter.set_serving::<WorkerServiceServer<Coordinator>>().await;

@@ -293,12 +293,17 @@ fn a_saved_population_seeds_new_runs() {
     for m in a.members() {
         m.genome.validate().unwrap();
     }
-    let mut broken = genomes;
+    let mut broken = genomes.clone();
     broken[0].connections[0].weight = f64::NAN;
     assert!(matches!(
         Population::from_genomes(busy_config(Preset::Reference), broken, 1),
         Err(EngineError::BadSeedPopulation(_))
     ));
+    // An innovation number near u32::MAX would leave the registry no ids to give.
+    let mut huge = genomes;
+    huge[0].connections.last_mut().unwrap().innovation = u64::from(u32::MAX);
+    let Err(e) = Population::from_genomes(busy_config(Preset::Reference), huge, 1) else { panic!("accepted") };
+    assert!(e.to_string().contains("below"), "{e}");
 }
 
 #[test]

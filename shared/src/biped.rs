@@ -32,6 +32,9 @@ pub const JOINT_NAMES: [&str; 6] = ["hip_r", "knee_r", "ankle_r", "hip_l", "knee
 /// The biped task names.
 pub const TASK_NAMES: [&str; 3] = ["biped-stand", "biped-walk", "biped-walk-distance"];
 
+/// Largest URDF accepted (the built-in one is 3 KB).
+pub const MAX_URDF_BYTES: usize = 1 << 20;
+
 /// Inputs without the gait clock.
 pub const BODY_INPUTS: usize = 15;
 /// Inputs with the gait clock.
@@ -58,7 +61,12 @@ pub fn output_names() -> Vec<String> {
 #[serde(deny_unknown_fields, default)]
 pub struct BipedConfig {
     /// Path of a URDF with the six joint names; empty: the built-in `assets/biped.urdf`.
+    /// The CLI reads it relative to the experiment file's folder, a coordinator relative
+    /// to its `--data` folder, and either puts its content in `urdf_text`: the file is read
+    /// once, and no worker or later reader needs it.
     pub urdf: String,
+    /// The URDF itself (filled in from `urdf`); when set, `urdf` is only its name.
+    pub urdf_text: String,
     /// Simulated seconds per episode.
     pub episode_seconds: f64,
     /// Physics steps per simulated second.
@@ -260,6 +268,7 @@ impl Default for BipedConfig {
     fn default() -> Self {
         BipedConfig {
             urdf: String::new(),
+            urdf_text: String::new(),
             episode_seconds: 8.0,
             physics_hz: 120.0,
             solver_iterations: 1,
@@ -379,6 +388,12 @@ impl BipedConfig {
         if let Some(key) = first_non_finite(&serde_json::to_value(self).expect("a config serialises"), "") {
             return Err(BipedConfigError { key: format!("{prefix}.{key}"), problem: "must be a finite number".into() });
         }
+        check(
+            self.urdf.len() <= 4096 && self.urdf_text.len() <= MAX_URDF_BYTES,
+            "urdf",
+            &format!("a path of at most 4096 bytes and a file of at most {MAX_URDF_BYTES} bytes"),
+            format!("{} and {} bytes", self.urdf.len(), self.urdf_text.len()),
+        )?;
         let e = self;
         check(
             e.episode_seconds > 0.0 && e.episode_seconds <= 600.0,

@@ -36,6 +36,16 @@ pub fn test_seed(index: u64) -> u64 {
     splitmix64(TEST_SALT ^ index)
 }
 
+/// Seeds of validation episodes, on which a results folder picks a randomised run's best
+/// among its generations' bests (`[evaluation] validation_episodes`): per experiment seed,
+/// and salted apart from both the training and the held-out test seeds, so the test set
+/// stays unseen by selection too.
+pub fn validation_seed(experiment_seed: u64, index: u64) -> u64 {
+    /// "validate" in ASCII.
+    const VALIDATION_SALT: u64 = 0x7661_6c69_6461_7465;
+    splitmix64(splitmix64(VALIDATION_SALT ^ experiment_seed) ^ index)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -58,6 +68,11 @@ mod tests {
         assert_eq!(seeds.len(), 100);
         assert_ne!(episode_seed(1, 2, 3, 1), episode_seed(1, 2, 4, 1));
         assert_ne!(test_seed(0), test_seed(1));
+        let validation: std::collections::BTreeSet<u64> = (0..100).map(|k| validation_seed(1, k)).collect();
+        let test: std::collections::BTreeSet<u64> = (0..100).map(test_seed).collect();
+        assert_eq!(validation.len(), 100);
+        assert!(validation.is_disjoint(&test));
+        assert_ne!(validation_seed(1, 0), validation_seed(2, 0));
     }
 
     #[test]

@@ -72,6 +72,8 @@ pub struct Cluster {
     pub tls: Option<(PathBuf, PathBuf)>,
     /// The CA clients and workers trust (`--tls-ca`).
     pub ca: Option<PathBuf>,
+    /// The port of `serve --metrics-listen`, when set.
+    pub metrics_port: Option<u16>,
 }
 
 impl Cluster {
@@ -84,6 +86,7 @@ impl Cluster {
             lease_ms: 10_000,
             tls: None,
             ca: None,
+            metrics_port: None,
         }
     }
 
@@ -102,6 +105,9 @@ impl Cluster {
             .args(["serve", "--listen", &format!("127.0.0.1:{}", self.port), "--data"])
             .arg(self.data.join("store"))
             .args(["--lease-ms", &self.lease_ms.to_string()]);
+        if let Some(port) = self.metrics_port {
+            serve.args(["--metrics-listen", &format!("127.0.0.1:{port}")]);
+        }
         if let Some((cert, key)) = &self.tls {
             serve.arg("--tls-cert").arg(cert).arg("--tls-key").arg(key);
         }

@@ -13,6 +13,14 @@ const XOR: &str = "[experiment]\nname = \"xor-test\"\ntask = \"xor\"\nseed = 7\n
 const STAND: &str = "[experiment]\nname = \"stand-test\"\ntask = \"biped-stand\"\nseed = 3\n[budget]\ngenerations = 6\n\
 [neat]\npreset = \"reference\"\npopulation_size = 16\nmax_population = 16\n[task]\nepisode_seconds = 2.0\n";
 
+/// [`STAND`] with three randomised episodes per genome (pushes, uneven ground, masses),
+/// the worst of them kept, and the best picked on validation episodes.
+const STAND_EPISODES: &str = "[experiment]\nname = \"stand-episodes\"\ntask = \"biped-stand\"\nseed = 3\n\
+[budget]\ngenerations = 4\n[neat]\npreset = \"reference\"\npopulation_size = 12\nmax_population = 12\n\
+[evaluation]\nepisodes = 3\naggregate = \"min\"\nvalidation_episodes = 4\n\
+[task]\nepisode_seconds = 2.0\n[task.perturbation]\npush_rate_hz = 1.0\npush_impulse = 10.0\n\
+ground_roughness = 0.01\nmass_scale = [0.9, 1.1]\n";
+
 const LONG: Duration = Duration::from_secs(240);
 
 /// Runs an experiment to its end on `workers` workers and returns its outcome.
@@ -78,6 +86,87 @@ fn a_killed_worker_does_not_change_the_run() {
     let o = report_with("3,6");
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("--gif-generations") && err.contains("generation 6"), "{err}");
+}
+
+#[test]
+fn episodes_spread_over_workers_and_survive_a_kill_with_the_same_results() {
+    let one = clean_run("ep1", STAND_EPISODES, 1);
+    let mut c = Cluster::new("ep3-kill");
+    c.start_coordinator().unwrap();
+    for _ in 0..3 {
+        c.add_worker(1).unwrap();
+    }
+    let id = c.submit(STAND_EPISODES).unwrap();
+    c.wait_generations(&id, 1, LONG).unwrap();
+    drop(c.workers.remove(0));
+    c.wait_finished(&id, LONG).unwrap();
+    let report = c.report(&id).unwrap();
+    assert_eq!(outcome(&report).unwrap(), one, "3 workers, one killed, against 1 worker");
+    // The stats carry the spread of the episodes; the best record, each episode.
+    let stats = std::fs::read_to_string(report.join("stats.csv")).unwrap();
+    assert_eq!(stats.lines().count(), 5, "{stats}");
+    let header: Vec<&str> = stats.lines().next().unwrap().split(',').collect();
+    let last: Vec<&str> = stats.lines().last().unwrap().split(',').collect();
+    for column in ["best_fell", "best_seconds_survived_min", "best_seconds_survived_median", "best_distance_max"] {
+        let i = header.iter().position(|h| *h == column).unwrap_or_else(|| panic!("{column} in {header:?}"));
+        assert!(last[i].parse::<f64>().is_ok(), "{column} = {:?}", last[i]);
+    }
+    let best: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report.join("best.json")).unwrap()).unwrap();
+    assert_eq!(best["episodes"].as_array().map(Vec::len), Some(3), "{best}");
+    assert_eq!(best["metrics"]["episodes"], 3.0);
+    for m in ["seconds_survived_min", "seconds_survived_median", "seconds_survived_max", "distance_min"] {
+        assert!(best["metrics"][m].is_number(), "{m} in {best}");
+    }
+    // The best of the folder is the generation best chosen on the validation episodes.
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report.join("validation.json")).unwrap()).unwrap();
+    assert_eq!(v["rows"].as_array().unwrap().len(), 4);
+    assert_eq!(best["generation"], v["chosen_generation"]);
+    let chosen = v["rows"].as_array().unwrap().iter().map(|r| r["validation_fitness"].as_f64().unwrap());
+    let top = chosen.fold(f64::NEG_INFINITY, f64::max);
+    let row = &v["rows"][v["chosen_generation"].as_u64().unwrap() as usize];
+    assert_eq!(row["validation_fitness"].as_f64().unwrap(), top);
+}
+
+/// `GET path` on 127.0.0.1:port over plain HTTP/1.1: (status line, body).
+fn http_get(port: u16, path: &str) -> (String, String) {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
+    write!(s, "GET {path} HTTP/1.1\r\nHost: localhost\r\n\r\n").unwrap();
+    let mut reply = String::new();
+    s.read_to_string(&mut reply).unwrap();
+    let (head, body) = reply.split_once("\r\n\r\n").unwrap();
+    (head.lines().next().unwrap().to_string(), body.to_string())
+}
+
+#[test]
+fn prometheus_scrapes_the_metrics_of_a_running_coordinator() {
+    let mut c = Cluster::new("metrics");
+    let port = neatwalk_tests::free_port();
+    c.metrics_port = Some(port);
+    c.start_coordinator().unwrap();
+    c.add_worker(1).unwrap();
+    let id = c.submit(XOR).unwrap();
+    c.wait_finished(&id, LONG).unwrap();
+    let (status, page) = http_get(port, "/metrics");
+    assert_eq!(status, "HTTP/1.1 200 OK");
+    let value = |name: &str| -> f64 {
+        let line =
+            page.lines().find(|l| l.split(' ').next() == Some(name)).unwrap_or_else(|| panic!("{name}:\n{page}"));
+        line.split(' ').nth(1).unwrap().parse().unwrap()
+    };
+    assert_eq!(value("neatwalk_workers"), 1.0);
+    assert!(value("neatwalk_jobs_accepted_total") >= 150.0, "{page}");
+    assert!(value("neatwalk_store_writes_total") >= 15.0, "{page}");
+    assert_eq!(value("neatwalk_penalties_total"), 0.0);
+    assert_eq!(http_get(port, "/").0, "HTTP/1.1 404 Not Found");
+    // 40 connections that send nothing (more than the 32 served at once) neither stop the
+    // gRPC side nor the next scrape, which is answered once their deadline has passed.
+    let idle: Vec<_> = (0..40).map(|_| std::net::TcpStream::connect(("127.0.0.1", port)).unwrap()).collect();
+    assert!(c.cli(&["health"]).unwrap().status.success());
+    assert_eq!(http_get(port, "/metrics").0, "HTTP/1.1 200 OK");
+    drop(idle);
 }
 
 #[test]
@@ -254,6 +343,77 @@ fn nan_unknown_leases_and_duplicates_from_a_worker_are_handled() {
     c.workers[0].signal("-CONT");
     c.wait_finished(&id, LONG).unwrap();
     assert_eq!(outcome(&c.report(&id).unwrap()).unwrap(), reference);
+}
+
+/// A hand-written worker on the gRPC API: says hello for XOR, asks for `slots` genomes,
+/// and answers each assignment with `answer` (`None`: never answers, never heartbeats).
+async fn rogue_worker(
+    addr: String,
+    name: &str,
+    answer: Option<fn(&v1::GenomeJob) -> v1::GenomeResult>,
+    stop: tokio::sync::watch::Receiver<bool>,
+) {
+    let mut stop = stop;
+    let mut client = WorkerServiceClient::connect(addr).await.unwrap();
+    let (tx, rx) = tokio::sync::mpsc::channel(64);
+    let send = |m| v1::WorkerMessage { message: Some(m) };
+    tx.send(send(v1::worker_message::Message::Hello(v1::Hello {
+        worker_id: name.into(),
+        tasks: vec!["xor".into()],
+        determinism_domain: neatwalk_worker::registry::determinism_domain(),
+        slots: 1,
+        ..Default::default()
+    })))
+    .await
+    .unwrap();
+    tx.send(send(v1::worker_message::Message::Credit(v1::Credit { slots: 1 }))).await.unwrap();
+    let mut inbound = client
+        .work(bearer(tokio_stream::wrappers::ReceiverStream::new(rx), Some(WORKER_TOKEN)))
+        .await
+        .unwrap()
+        .into_inner();
+    loop {
+        let message = tokio::select! {
+            _ = stop.changed() => return,
+            m = inbound.message() => m,
+        };
+        let Ok(Some(v1::CoordinatorMessage { message: Some(m) })) = message else { return };
+        let v1::coordinator_message::Message::Assignment(a) = m else { continue };
+        let Some(answer) = answer else { continue };
+        let results = a.genomes.iter().map(answer).collect();
+        let _ =
+            tx.send(send(v1::worker_message::Message::Result(v1::LeaseResult { lease_id: a.lease_id, results }))).await;
+        let _ = tx.send(send(v1::worker_message::Message::Credit(v1::Credit { slots: 1 }))).await;
+    }
+}
+
+#[test]
+fn a_hoarding_and_a_failing_worker_beside_an_honest_one_change_nothing() {
+    let reference = clean_run("rogues-ref", XOR, 1);
+    let mut c = Cluster::new("rogues");
+    c.lease_ms = 500;
+    c.start_coordinator().unwrap();
+    let rt = runtime();
+    let (stop, stopped) = tokio::sync::watch::channel(false);
+    // Both rogues are connected before the experiment exists, so they take the first leases.
+    let hoarder = rt.spawn(rogue_worker(c.addr(), "hoarder", None, stopped.clone()));
+    let failing = |g: &v1::GenomeJob| v1::GenomeResult {
+        genome_id: g.genome_id,
+        episode: g.episode,
+        outcome: Some(v1::genome_result::Outcome::Failure("this worker fails everything".into())),
+    };
+    let failer = rt.spawn(rogue_worker(c.addr(), "failer", Some(failing), stopped));
+    std::thread::sleep(Duration::from_millis(500));
+    let id = c.submit(XOR).unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    c.add_worker(1).unwrap();
+    c.wait_finished(&id, LONG).unwrap();
+    assert_eq!(outcome(&c.report(&id).unwrap()).unwrap(), reference, "no penalty, no stall, the clean run");
+    let _ = stop.send(true);
+    rt.block_on(async {
+        let _ = hoarder.await;
+        let _ = failer.await;
+    });
 }
 
 #[test]

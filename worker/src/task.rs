@@ -44,10 +44,40 @@ impl Objective {
 pub enum BipedTaskError {
     #[error(transparent)]
     Config(#[from] biped::BipedConfigError),
-    #[error("task.urdf: cannot read {path}: {source}")]
-    Read { path: String, source: std::io::Error },
+    #[error("task.urdf: cannot read {path}: {problem}")]
+    Read { path: String, problem: String },
     #[error("task.urdf: {0}")]
     Robot(#[from] RobotError),
+}
+
+impl BipedTaskError {
+    /// The problem without the key, for callers that attach the key themselves.
+    pub fn problem(&self) -> String {
+        match self {
+            BipedTaskError::Read { path, problem } => format!("cannot read {path}: {problem}"),
+            BipedTaskError::Config(e) => e.problem.clone(),
+            BipedTaskError::Robot(e) => e.to_string(),
+        }
+    }
+}
+
+/// Reads a URDF file: a regular file (not a FIFO, a device or a folder) of at most
+/// [`biped::MAX_URDF_BYTES`], its size checked before anything is read.
+pub fn read_urdf(path: &std::path::Path) -> Result<String, BipedTaskError> {
+    let fail = |problem: String| BipedTaskError::Read { path: path.display().to_string(), problem };
+    let meta = std::fs::metadata(path).map_err(|e| fail(e.to_string()))?;
+    if !meta.is_file() {
+        return Err(fail("not a regular file".into()));
+    }
+    if meta.len() > biped::MAX_URDF_BYTES as u64 {
+        return Err(fail(format!("{} bytes, more than the {} accepted", meta.len(), biped::MAX_URDF_BYTES)));
+    }
+    use std::io::Read;
+    let mut text = String::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(biped::MAX_URDF_BYTES as u64 + 1).read_to_string(&mut text))
+        .map_err(|e| fail(e.to_string()))?;
+    Ok(text)
 }
 
 /// A biped task: an objective and a simulator.
@@ -58,15 +88,16 @@ pub struct BipedTask {
 }
 
 impl BipedTask {
-    /// Builds the task; the URDF is read from `config.urdf`, or the built-in one.
+    /// Builds the task from `config.urdf_text`, else the file `config.urdf` (read with
+    /// [`read_urdf`]), else the built-in robot.
     pub fn new(objective: Objective, config: BipedConfig) -> Result<BipedTask, BipedTaskError> {
         config.validate("task")?;
-        let robot = if config.urdf.is_empty() {
-            RobotModel::builtin()
+        let robot = if !config.urdf_text.is_empty() {
+            RobotModel::from_urdf(&config.urdf_text)?
+        } else if !config.urdf.is_empty() {
+            RobotModel::from_urdf(&read_urdf(std::path::Path::new(&config.urdf))?)?
         } else {
-            let text = std::fs::read_to_string(&config.urdf)
-                .map_err(|source| BipedTaskError::Read { path: config.urdf.clone(), source })?;
-            RobotModel::from_urdf(&text)?
+            RobotModel::builtin()
         };
         Ok(BipedTask { objective, sim: BipedSim::new(robot, config) })
     }

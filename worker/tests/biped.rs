@@ -181,3 +181,53 @@ fn a_push_moves_the_robot_the_way_it_points() {
     assert!(forward > 0.2, "a +20 N s push: {forward} m/s");
     assert!(backward < -0.2, "a -20 N s push: {backward} m/s");
 }
+
+#[test]
+fn a_flat_height_field_gives_the_flat_grounds_trajectory() {
+    // The uneven-ground path (one rapier height field) with every height 0 against the
+    // flat ground, holding the pose 8 s. The contact geometry differs (a height field's
+    // triangles against a box's face: other contact points, other solver order), so the
+    // two agree to a tolerance, not bit for bit. Measured: the torso rocks as the feet
+    // settle in the first second, differently on the two (pitch up to 0.089 rad apart at
+    // 0.5 s), then both settle and creep by a few cm (3.0 cm apart at most over 8 s). The
+    // tolerance checked: 4 cm of torso position and 0.12 rad of pitch at every step of the
+    // 8 s, and both standing at the end.
+    use neatwalk_worker::conditions::{EpisodeConditions, Ground};
+    let s = sim(BipedConfig { start_height: 1.07, ..BipedConfig::default() });
+    let flat = EpisodeConditions::nominal(s.robot().links.len());
+    let heights = vec![0.0; 60];
+    let field = EpisodeConditions { ground: Ground::Profile { start_x: -1.0, spacing: 0.1, heights }, ..flat.clone() };
+    let run = |conditions: &EpisodeConditions| {
+        let mut e = s.episode(conditions);
+        (0..960)
+            .map(|_| {
+                e.step();
+                e.link_pose(0)
+            })
+            .collect::<Vec<_>>()
+    };
+    let (a, b) = (run(&flat), run(&field));
+    let worst = |steps: usize| -> (f32, f32) {
+        a[..steps].iter().zip(&b[..steps]).fold((0.0f32, 0.0f32), |(dx, dp), (p, q)| {
+            (dx.max((p.x - q.x).abs()).max((p.z - q.z).abs()), dp.max((p.pitch - q.pitch).abs()))
+        })
+    };
+    let whole = worst(960);
+    assert!(whole.0 < 0.04 && whole.1 < 0.12, "8 s: {} m, {} rad", whole.0, whole.1);
+    assert!(a[959].z > 1.0 && b[959].z > 1.0, "both stand: {:?} {:?}", a[959], b[959]);
+}
+
+#[test]
+fn holding_the_pose_on_uneven_ground_stands_for_the_whole_episode() {
+    // The old ground (one box per 0.5 m) threw a held pose down within about a second on
+    // 0.1 mm of roughness; one continuous ground of +-1 cm holds it the whole 8 s.
+    let mut config = BipedConfig { start_height: 1.07, ..BipedConfig::default() };
+    config.perturbation.ground_roughness = 0.01;
+    let s = sim(config);
+    for seed in 1..=5 {
+        let t = run_episode(&s, &mut HoldController([0.0; 6]), seed, EpisodeOptions::default());
+        assert!(!t.fell, "seed {seed}: fell after {} steps", t.records.len());
+        assert_eq!(t.records.len(), 960);
+        assert!(t.ground.vertices().iter().any(|&(_, z)| z.abs() > 0.005), "seed {seed}: the ground is uneven");
+    }
+}

@@ -870,7 +870,7 @@ impl Core {
 }
 
 /// What the core can say about itself.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct CoreStatus {
     pub workers: usize,
     pub benched: BTreeMap<String, String>,

@@ -92,6 +92,10 @@ pub struct Population {
     threshold: Option<f64>,
 }
 
+/// Node ids and innovation numbers of a seed genome must stay below this (2^24: far above
+/// anything a run makes, far below where the registry's counters would wrap).
+pub const MAX_SEED_ID: u64 = 1 << 24;
+
 impl Population {
     /// A fresh run: `population_size` fully connected genomes (every input to every
     /// output, weights uniform in `±initial_weight_range`), generation 0.
@@ -127,6 +131,15 @@ impl Population {
                 return Err(EngineError::BadSeedPopulation(format!("genome {i} has a different input/output layout")));
             }
             g.validate().map_err(|e| EngineError::BadSeedPopulation(format!("genome {i}: {e}")))?;
+            // The registry hands out ids above the largest it has seen: an id near u32::MAX
+            // would leave it none to give (and wrap).
+            let largest =
+                g.nodes.iter().map(|n| u64::from(n.id.0)).chain(g.connections.iter().map(|c| c.innovation)).max();
+            if largest.is_some_and(|id| id >= MAX_SEED_ID) {
+                return Err(EngineError::BadSeedPopulation(format!(
+                    "genome {i}: node ids and innovation numbers must be below {MAX_SEED_ID}"
+                )));
+            }
             registry.absorb(g);
         }
         let mut p = Population {
