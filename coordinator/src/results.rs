@@ -225,8 +225,7 @@ pub fn validate(
                 let runs = crate::local::evaluate_episodes(&task, &best.genome, &seeds, threads);
                 let e = &experiment.evaluation;
                 let fitness = crate::episodes::aggregate(&runs, e.aggregate, e.quantile, false).fitness;
-                let fell = runs.iter().filter(|r| r.metrics.get("fell").is_some_and(|&f| f > 0.0)).count() as f64
-                    / runs.len() as f64;
+                let fell = crate::generalisation::summarise(&runs).fell as f64 / runs.len() as f64;
                 *seen.entry(key).or_insert((fitness, fell))
             }
         };

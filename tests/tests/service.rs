@@ -280,24 +280,8 @@ fn nan_unknown_leases_and_duplicates_from_a_worker_are_handled() {
     runtime().block_on(async {
         // A hand-written worker: answers its first lease with NaN for every genome, sends
         // a result for a lease that does not exist, and answers its second lease twice.
-        let mut worker = WorkerServiceClient::connect(c.addr()).await.unwrap();
-        let (tx, rx) = tokio::sync::mpsc::channel(16);
+        let (tx, mut inbound) = connect_xor_worker(c.addr(), "bad").await;
         let send = |m| v1::WorkerMessage { message: Some(m) };
-        tx.send(send(v1::worker_message::Message::Hello(v1::Hello {
-            worker_id: "bad".into(),
-            tasks: vec!["xor".into()],
-            determinism_domain: neatwalk_worker::registry::determinism_domain(),
-            slots: 1,
-            ..Default::default()
-        })))
-        .await
-        .unwrap();
-        tx.send(send(v1::worker_message::Message::Credit(v1::Credit { slots: 1 }))).await.unwrap();
-        let mut inbound = worker
-            .work(bearer(tokio_stream::wrappers::ReceiverStream::new(rx), Some(WORKER_TOKEN)))
-            .await
-            .unwrap()
-            .into_inner();
         let task = neatwalk_worker::registry::build_task(
             "xor",
             &neatwalk_worker::registry::TaskConfig {
@@ -345,15 +329,11 @@ fn nan_unknown_leases_and_duplicates_from_a_worker_are_handled() {
     assert_eq!(outcome(&c.report(&id).unwrap()).unwrap(), reference);
 }
 
-/// A hand-written worker on the gRPC API: says hello for XOR, asks for `slots` genomes,
-/// and answers each assignment with `answer` (`None`: never answers, never heartbeats).
-async fn rogue_worker(
+/// Opens a worker stream by hand: hello for XOR with one slot, one credit.
+async fn connect_xor_worker(
     addr: String,
     name: &str,
-    answer: Option<fn(&v1::GenomeJob) -> v1::GenomeResult>,
-    stop: tokio::sync::watch::Receiver<bool>,
-) {
-    let mut stop = stop;
+) -> (tokio::sync::mpsc::Sender<v1::WorkerMessage>, tonic::Streaming<v1::CoordinatorMessage>) {
     let mut client = WorkerServiceClient::connect(addr).await.unwrap();
     let (tx, rx) = tokio::sync::mpsc::channel(64);
     let send = |m| v1::WorkerMessage { message: Some(m) };
@@ -367,11 +347,25 @@ async fn rogue_worker(
     .await
     .unwrap();
     tx.send(send(v1::worker_message::Message::Credit(v1::Credit { slots: 1 }))).await.unwrap();
-    let mut inbound = client
+    let inbound = client
         .work(bearer(tokio_stream::wrappers::ReceiverStream::new(rx), Some(WORKER_TOKEN)))
         .await
         .unwrap()
         .into_inner();
+    (tx, inbound)
+}
+
+/// A hand-written worker on the gRPC API: says hello for XOR, asks for `slots` genomes,
+/// and answers each assignment with `answer` (`None`: never answers, never heartbeats).
+async fn rogue_worker(
+    addr: String,
+    name: &str,
+    answer: Option<fn(&v1::GenomeJob) -> v1::GenomeResult>,
+    stop: tokio::sync::watch::Receiver<bool>,
+) {
+    let mut stop = stop;
+    let (tx, mut inbound) = connect_xor_worker(addr, name).await;
+    let send = |m| v1::WorkerMessage { message: Some(m) };
     loop {
         let message = tokio::select! {
             _ = stop.changed() => return,
