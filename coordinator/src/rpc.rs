@@ -45,6 +45,9 @@ struct State {
     watchers: BTreeMap<String, broadcast::Sender<v1::ExperimentEvent>>,
     /// Stored experiments that no longer parse: listed, never run.
     broken: BTreeMap<String, v1::Experiment>,
+    /// Accepted and stored experiments whose first population is still being built (off
+    /// the runtime: a large population takes seconds to speciate), as they are shown.
+    starting: BTreeMap<String, v1::Experiment>,
     next_conn: ConnId,
 }
 
@@ -202,7 +205,14 @@ impl Coordinator {
                 now,
             );
         }
-        let mut state = State { core, streams: BTreeMap::new(), watchers: BTreeMap::new(), broken, next_conn: 1 };
+        let mut state = State {
+            core,
+            streams: BTreeMap::new(),
+            watchers: BTreeMap::new(),
+            broken,
+            starting: BTreeMap::new(),
+            next_conn: 1,
+        };
         state.run_effects(&writer);
         Ok(Coordinator {
             shared: Arc::new(Shared { state: Mutex::new(state), store: writer, urdf_base: urdf_base.to_path_buf() }),
@@ -236,7 +246,9 @@ impl Coordinator {
         });
     }
 
-    /// Validates, stores and starts an experiment; returns its id.
+    /// Validates and stores an experiment, and starts it as soon as its first population is
+    /// built; returns its id once it is stored (the population is built off the runtime,
+    /// so a submit takes milliseconds whatever the population size).
     pub async fn submit(&self, source: String) -> Result<String, Status> {
         if source.len() > MAX_EXPERIMENT_BYTES {
             return Err(Status::invalid_argument(format!(
@@ -245,12 +257,11 @@ impl Coordinator {
             )));
         }
         let base = self.shared.urdf_base.clone();
-        let (source, experiment, population) = tokio::task::spawn_blocking(move || {
+        let (source, experiment) = tokio::task::spawn_blocking(move || {
             let source = crate::experiment::with_urdf_inlined(&source, crate::experiment::UrdfSource::Confined(&base))
                 .map_err(invalid)?;
             let experiment = Experiment::parse(&source).map_err(invalid)?;
-            let population = experiment.first_population();
-            Ok::<_, Status>((source, experiment, population))
+            Ok::<_, Status>((source, experiment))
         })
         .await
         .map_err(|e| Status::internal(format!("submit: {e}")))??;
@@ -258,11 +269,81 @@ impl Coordinator {
         let submitted = now_unix_ms();
         self.shared
             .store
-            .write_now(StoreWrite::InsertExperiment { id: id.clone(), source, submitted_unix_ms: submitted })
+            .write_now(StoreWrite::InsertExperiment {
+                id: id.clone(),
+                source: source.clone(),
+                submitted_unix_ms: submitted,
+            })
             .await
             .map_err(|e| Status::internal(format!("the store refused the experiment: {e}")))?;
-        self.event(|core, now| core.start(&id, experiment, population, submitted, now));
+        let shown = RunSummary {
+            id: id.clone(),
+            name: experiment.experiment.name.clone(),
+            task: experiment.experiment.task.clone(),
+            state: RunState::Running,
+            generations_done: 0,
+            generations_budget: experiment.budget.generations.unwrap_or(0),
+            best_fitness: None,
+            source,
+            submitted_unix_ms: submitted,
+        };
+        self.lock().starting.insert(id.clone(), summary_proto(&shown));
+        let me = self.clone();
+        let run_id = id.clone();
+        tokio::spawn(async move {
+            let built = tokio::task::spawn_blocking(move || {
+                let population = experiment.first_population();
+                (experiment, population)
+            })
+            .await;
+            let mut state = me.lock();
+            let cancelled =
+                state.starting.remove(&run_id).is_some_and(|e| e.state == v1::ExperimentState::Cancelled as i32);
+            let now = Instant::now();
+            match built {
+                // Cancelled while it was built (and stored so): it joins as a stored run
+                // that ended, and no worker ever sees a job of it.
+                Ok((experiment, population)) if cancelled => state.core.restore(
+                    RestoredRun {
+                        id: run_id.clone(),
+                        experiment,
+                        population,
+                        state: RunState::Cancelled,
+                        submitted_unix_ms: submitted,
+                        history: Vec::new(),
+                        results: Vec::new(),
+                    },
+                    now,
+                ),
+                Ok((experiment, population)) => state.core.start(&run_id, experiment, population, submitted, now),
+                Err(e) => {
+                    let why = format!("building the first population failed: {e}");
+                    tracing::error!(experiment = %run_id, error = %why, "experiment failed");
+                    let failed = RunState::Failed(why);
+                    me.shared.store.write(StoreWrite::SetState { id: run_id.clone(), state: failed.clone() });
+                    state.broken.insert(run_id.clone(), summary_proto(&RunSummary { state: failed, ..shown }));
+                }
+            }
+            state.run_effects(&me.shared.store);
+        });
         Ok(id)
+    }
+
+    /// Waits while an experiment's first population is being built; `NOT_FOUND` if there
+    /// is no such experiment. Calls that need the run itself (watch) wait here.
+    async fn started(&self, id: &str) -> Result<(), Status> {
+        loop {
+            {
+                let state = self.lock();
+                if state.core.run(id).is_some() || state.broken.contains_key(id) {
+                    return Ok(());
+                }
+                if !state.starting.contains_key(id) {
+                    return Err(not_found(id));
+                }
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
     }
 
     /// Summary of an experiment.
@@ -270,7 +351,7 @@ impl Coordinator {
         let state = self.lock();
         match state.core.run(id) {
             Some(run) => Ok(summary_proto(&run.summary())),
-            None => state.broken.get(id).cloned().ok_or_else(|| not_found(id)),
+            None => state.starting.get(id).or_else(|| state.broken.get(id)).cloned().ok_or_else(|| not_found(id)),
         }
     }
 
@@ -447,8 +528,13 @@ impl v1::experiment_service_server::ExperimentService for Coordinator {
         _request: Request<v1::ListExperimentsRequest>,
     ) -> Result<Response<v1::ListExperimentsResponse>, Status> {
         let state = self.lock();
-        let mut experiments: Vec<v1::Experiment> =
-            state.core.runs().map(|r| summary_proto(&r.summary())).chain(state.broken.values().cloned()).collect();
+        let mut experiments: Vec<v1::Experiment> = state
+            .core
+            .runs()
+            .map(|r| summary_proto(&r.summary()))
+            .chain(state.starting.values().cloned())
+            .chain(state.broken.values().cloned())
+            .collect();
         experiments
             .sort_by(|a, b| b.submitted_unix_ms.cmp(&a.submitted_unix_ms).then(b.experiment_id.cmp(&a.experiment_id)));
         Ok(Response::new(v1::ListExperimentsResponse { experiments }))
@@ -461,6 +547,7 @@ impl v1::experiment_service_server::ExperimentService for Coordinator {
         request: Request<v1::WatchExperimentRequest>,
     ) -> Result<Response<EventStream>, Status> {
         let req = request.into_inner();
+        self.started(&req.experiment_id).await?;
         // History, summary and subscription under one lock: no event falls in between.
         let (past, summary, mut live) = {
             let mut state = self.lock();
@@ -513,6 +600,12 @@ impl v1::experiment_service_server::ExperimentService for Coordinator {
         request: Request<v1::CancelExperimentRequest>,
     ) -> Result<Response<v1::Experiment>, Status> {
         let id = request.into_inner().experiment_id;
+        // Cancelled while its population is built: it starts cancelled.
+        if let Some(shown) = self.lock().starting.get_mut(&id) {
+            shown.state = v1::ExperimentState::Cancelled as i32;
+            self.shared.store.write(StoreWrite::SetState { id: id.clone(), state: RunState::Cancelled });
+            return Ok(Response::new(shown.clone()));
+        }
         match self.event(|core, now| core.cancel(&id, now)) {
             Ok(summary) => Ok(Response::new(summary_proto(&summary))),
             Err(Refusal::NotFound(_)) => Err(not_found(&id)),
@@ -525,6 +618,7 @@ impl v1::experiment_service_server::ExperimentService for Coordinator {
         request: Request<v1::GetBestGenomeRequest>,
     ) -> Result<Response<v1::GenomeRecord>, Status> {
         let id = request.into_inner().experiment_id;
+        self.started(&id).await?;
         let mut record = {
             let state = self.lock();
             let run = state.core.run(&id).ok_or_else(|| not_found(&id))?;
@@ -559,6 +653,7 @@ impl v1::experiment_service_server::ExperimentService for Coordinator {
         request: Request<v1::GetGenerationRequest>,
     ) -> Result<Response<v1::Generation>, Status> {
         let req = request.into_inner();
+        self.started(&req.experiment_id).await?;
         let stats = {
             let state = self.lock();
             let run = state.core.run(&req.experiment_id).ok_or_else(|| not_found(&req.experiment_id))?;

@@ -74,6 +74,8 @@ pub struct Cluster {
     pub ca: Option<PathBuf>,
     /// The port of `serve --metrics-listen`, when set.
     pub metrics_port: Option<u16>,
+    /// The address `serve --listen` binds (loopback unless a test needs other hosts).
+    pub listen_ip: String,
 }
 
 impl Cluster {
@@ -87,6 +89,7 @@ impl Cluster {
             tls: None,
             ca: None,
             metrics_port: None,
+            listen_ip: "127.0.0.1".to_string(),
         }
     }
 
@@ -102,7 +105,7 @@ impl Cluster {
     pub fn start_coordinator(&mut self) -> anyhow::Result<()> {
         let mut serve = Command::new(bin("coordinator"));
         serve
-            .args(["serve", "--listen", &format!("127.0.0.1:{}", self.port), "--data"])
+            .args(["serve", "--listen", &format!("{}:{}", self.listen_ip, self.port), "--data"])
             .arg(self.data.join("store"))
             .args(["--lease-ms", &self.lease_ms.to_string()]);
         if let Some(port) = self.metrics_port {
@@ -136,12 +139,17 @@ impl Cluster {
 
     /// Starts one worker process.
     pub fn add_worker(&mut self, threads: usize) -> anyhow::Result<()> {
-        let mut worker = Command::new(bin("worker"));
+        self.add_worker_via(Command::new(bin("worker")), &self.addr(), threads)
+    }
+
+    /// Starts one worker process from `command` (the worker binary, or a wrapper such as
+    /// `ip netns exec NS worker`), connecting to `addr`.
+    pub fn add_worker_via(&mut self, mut worker: Command, addr: &str, threads: usize) -> anyhow::Result<()> {
         if let Some(ca) = &self.ca {
             worker.arg("--tls-ca").arg(ca);
         }
         let child = worker
-            .args(["--connect", &self.addr(), "--threads", &threads.to_string()])
+            .args(["--connect", addr, "--threads", &threads.to_string()])
             .env("NEATWALK_WORKER_TOKEN", WORKER_TOKEN)
             // Workers log a lost stream at warn level, which the crash tests cause on purpose.
             .env("RUST_LOG", "error")

@@ -499,3 +499,37 @@ fn reflection_v1_and_v1alpha_list_the_services() {
         assert!(names.contains(&"neatwalk.v1.WorkerService".to_string()), "{names:?}");
     });
 }
+
+#[test]
+fn a_large_experiment_is_shown_and_cancellable_while_its_population_is_built() {
+    // A 20,000-genome reference population takes a second or more to speciate; the
+    // submit returns once the experiment is stored, and the experiment is visible (and
+    // can be cancelled) from then on, whether or not its population exists yet.
+    let mut c = Cluster::new("starting");
+    c.start_coordinator().unwrap();
+    let text = "[experiment]\nname = \"large\"\ntask = \"xor\"\nseed = 2\n[budget]\ngenerations = 3\n\
+                [neat]\npreset = \"reference\"\npopulation_size = 20000\nmax_population = 20000\n";
+    let id = c.submit(text).unwrap();
+    let s = c.status(&id).unwrap();
+    assert_eq!(
+        (s["state"].as_str(), s["generations_done"].as_u64()),
+        (Some("EXPERIMENT_STATE_RUNNING"), Some(0)),
+        "{s}"
+    );
+    let o = c.cli(&["cancel", &id]).unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Once built, the run starts cancelled: no worker ever gets a job of it.
+    c.add_worker(1).unwrap();
+    let end = c.wait_generations(&id, u64::MAX, LONG).unwrap();
+    assert_eq!(end["state"], "EXPERIMENT_STATE_CANCELLED", "{end}");
+    std::thread::sleep(Duration::from_millis(300));
+    let later = c.status(&id).unwrap();
+    assert_eq!(
+        (later["state"].as_str(), later["generations_done"].as_u64()),
+        (Some("EXPERIMENT_STATE_CANCELLED"), Some(0))
+    );
+    // The cancel is stored: a restarted coordinator still has it cancelled.
+    c.coordinator = None;
+    c.start_coordinator().unwrap();
+    assert_eq!(c.status(&id).unwrap()["state"], "EXPERIMENT_STATE_CANCELLED");
+}

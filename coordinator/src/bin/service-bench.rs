@@ -1,11 +1,18 @@
-//! `service-bench`: dispatch throughput, two-worker scaling, idle connections. Prints a
-//! table, then one JSON object as the last line.
+//! `service-bench`: dispatch throughput, two-worker scaling, idle connections, 1,000 busy
+//! simulated worker streams, submit latency of a 100,000-genome experiment. Prints a table,
+//! then one JSON object as the last line.
 
 use neatwalk_coordinator::service_bench;
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     neatwalk_worker::logging::init("warn");
+    if std::env::args().nth(1).as_deref() == Some("busy") {
+        // The busy-streams measurement alone (for profiling it).
+        let busy = service_bench::busy_streams(1000, std::time::Duration::from_millis(20), 20_000, 6).await?;
+        println!("{}", serde_json::json!(busy));
+        return Ok(());
+    }
     let (rate, local_us) = service_bench::dispatch(20_000, 6).await?;
     let overhead_us = 1e6 / rate - local_us;
     println!(
@@ -15,6 +22,21 @@ async fn main() -> anyhow::Result<()> {
     println!("biped, 200-genome generation: 1 worker {one:.0} ms, 2 workers {two:.0} ms: {:.2}x", one / two);
     let (open, done) = service_bench::idle_connections(256).await?;
     println!("idle worker connections held: {open}/256; an experiment beside them finished: {done}");
+    let busy = service_bench::busy_streams(1000, std::time::Duration::from_millis(20), 20_000, 6).await?;
+    println!(
+        "1,000 simulated worker streams (20 ms per job, XOR population 20,000, 6 generations): utilisation {:.1} %, \
+         {} streams used, {:.1} worker-s of work ({:.1} needed, the rest speculative copies) for {:.2} CPU-s \
+         of the process: CPU share {:.2} %",
+        busy.utilisation * 100.0,
+        busy.streams_used,
+        busy.work_seconds,
+        busy.unique_work_seconds,
+        busy.process_cpu_seconds,
+        busy.cpu_share * 100.0
+    );
+    // Last: the cancelled runs' populations are still being built when the bench ends.
+    let submit_ms = service_bench::submit_latency(100_000, 3).await?;
+    println!("submit of a 100,000-genome experiment (reference preset): {submit_ms:.1} ms (median of 3)");
     println!(
         "{}",
         serde_json::json!({
@@ -26,6 +48,8 @@ async fn main() -> anyhow::Result<()> {
             "two_worker_speedup": one / two,
             "idle_connections_open": open,
             "experiment_beside_idle_finished": done,
+            "busy_streams": busy,
+            "submit_ms_population_100000": submit_ms,
         })
     );
     Ok(())

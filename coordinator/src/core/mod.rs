@@ -48,6 +48,10 @@ const BATCH_SECONDS: f64 = 0.3;
 pub const MAX_LEASE_JOBS: usize = 4096;
 /// A lease younger than this is never copied to an idle worker.
 const SPECULATE_AFTER: Duration = Duration::from_millis(200);
+/// ... nor one younger than this many times what its jobs should take (the run's
+/// measured time per job): a lease queued behind another on its worker is not slow, and
+/// at a thousand streams copying every lease past 200 ms doubled the work.
+const SLOW_FACTOR: f64 = 3.0;
 
 /// The core's settings.
 #[derive(Debug, Clone)]
@@ -72,6 +76,17 @@ pub struct Job {
     pub key: JobKey,
     pub seed: u64,
     pub genome: Genome,
+}
+
+/// Whether a live lease has taken [`SLOW_FACTOR`] times what its jobs should (the run's
+/// measured time per job, over its worker's slots): then an idle stream may copy it.
+fn slow(lease: &Lease, runs: &BTreeMap<String, Run>, workers: &WorkerTable, now: Instant) -> bool {
+    let slots = workers.get(lease.conn).map_or(1, |w| w.slots.max(1));
+    let expected = runs
+        .get(&lease.experiment)
+        .and_then(|r| r.seconds_per_job)
+        .map_or(0.0, |s| s * lease.jobs.len() as f64 / f64::from(slots));
+    now.duration_since(lease.started).as_secs_f64() > SLOW_FACTOR * expected
 }
 
 /// A batch of jobs for one worker stream.
@@ -609,7 +624,12 @@ impl Core {
     /// stored and published, the engine advances, the budget is checked.
     fn maybe_finish_generation(&mut self, run_id: &str, now: Instant) {
         let Some(run) = self.runs.get_mut(run_id) else { return };
-        if run.state != RunState::Running || !run.population.is_complete() {
+        // Every genome told to the engine has its evaluation here: fewer evaluations than
+        // members is the cheap answer to "not complete" on every result but the last.
+        if run.state != RunState::Running
+            || run.evaluations.len() < run.population.members().len()
+            || !run.population.is_complete()
+        {
             return;
         }
         let stats = match run.population.stats() {
@@ -693,6 +713,14 @@ impl Core {
         // A stream that could take nothing is not asked again in this call.
         let mut passed = std::collections::BTreeSet::new();
         loop {
+            // Nothing queued and no lease old enough to copy: no stream can get anything.
+            // Said once here, not found out stream by stream: with a thousand idle streams
+            // at a generation's end that search cost a thousand lease scans per event.
+            let queued = self.runs.values().any(|r| r.state == RunState::Running && !r.queue.is_empty());
+            let (runs, workers) = (&self.runs, &self.workers);
+            if !queued && self.leases.oldest_uncopied(now, SPECULATE_AFTER, |l| slow(l, runs, workers, now)).is_none() {
+                return;
+            }
             let Some(conn) = self
                 .workers
                 .active()
@@ -741,7 +769,11 @@ impl Core {
         let identity = worker.identity.clone();
         let slots = f64::from(worker.slots.max(1));
         let run = &self.runs[run_id];
-        let serving = self.workers.identities_serving(&run.experiment.experiment.task);
+        // Who else could take a job matters only for jobs that failed somewhere (rare):
+        // asked for then, not for every batch (a thousand streams made it the hot spot).
+        let mut serving: Option<std::collections::BTreeSet<String>> = None;
+        let workers = &self.workers;
+        let task = run.experiment.experiment.task.clone();
         let by_time = run.seconds_per_job.map_or(slots, |s| (BATCH_SECONDS * slots / s.max(1e-7)).max(1.0));
         let fair = (run.job_count() as f64 / (2 * active) as f64).ceil().max(1.0);
         let size = (by_time.min(fair).min(MAX_LEASE_JOBS as f64) as usize).max(1);
@@ -755,7 +787,9 @@ impl Core {
                 continue;
             }
             let failures = run.failures.get(&key);
-            let someone_else = |f: &runs::JobFailures| serving.iter().any(|i| !f.avoids(i));
+            let mut someone_else = |f: &runs::JobFailures| {
+                serving.get_or_insert_with(|| workers.identities_serving(&task)).iter().any(|i| !f.avoids(i))
+            };
             if failures.is_some_and(|f| f.avoids(&identity) && someone_else(f)) {
                 skipped.push_back(key);
                 continue;
@@ -780,11 +814,12 @@ impl Core {
     /// Sends a copy of the oldest slow live lease of another stream to an idle one.
     fn speculate(&mut self, conn: ConnId, now: Instant) {
         let worker = self.workers.get(conn).expect("connected");
-        let runs = &self.runs;
+        let (runs, workers) = (&self.runs, &self.workers);
         let candidate = self.leases.oldest_uncopied(now, SPECULATE_AFTER, |l| {
             l.conn != conn
                 && l.identity != worker.identity
                 && runs.get(&l.experiment).is_some_and(|r| worker.tasks.contains(&r.experiment.experiment.task))
+                && slow(l, runs, workers, now)
         });
         let Some(lid) = candidate else { return };
         let lease = self.leases.get_mut(lid).expect("listed");

@@ -535,3 +535,34 @@ fn a_worker_of_another_domain_is_refused() {
     let hello = Hello { name: "x".into(), identity: "x".into(), tasks: vec![], domain: "e".into(), slots: 1 };
     assert!(matches!(c.hello(1, hello, Instant::now()), Err(Refusal::Domain { .. })));
 }
+
+#[test]
+fn a_lease_is_copied_only_once_it_is_slow_for_its_size() {
+    let mut h = Harness::new(10_000);
+    let t0 = h.now;
+    h.connect(1, "slow", Policy::Slow(u32::MAX)).unwrap();
+    let id = h.submit(experiment(""));
+    h.connect(2, "spare", Policy::Honest).unwrap();
+    let held: Vec<(u64, usize)> = h.workers[&1].held.iter().map(|(a, _)| (a.lease_id, a.jobs.len())).collect();
+    assert!(!held.is_empty());
+    // The spare empties the queue; from then on it is idle, with credit.
+    for _ in 0..10 {
+        h.step();
+    }
+    assert!(h.run(&id).queue.iter().all(|&k| !h.run(&id).open(k)));
+    // A measured 100 ms per job: the slow worker's leases are slow after 3 x 100 ms per
+    // job, not after the 200 ms floor.
+    h.core.runs.get_mut(&id).unwrap().seconds_per_job = Some(0.1);
+    let most = held.iter().map(|&(_, n)| n).max().unwrap() as u64;
+    let copied = |h: &Harness| held.iter().filter(|(l, _)| h.core.leases.get(*l).is_some_and(|l| l.copied)).count();
+    while h.now < t0 + ms(250) {
+        h.step();
+    }
+    assert_eq!(copied(&h), 0, "copied at 250 ms although not slow");
+    while h.now < t0 + ms(300 * most + 20) {
+        h.step();
+    }
+    assert_eq!(copied(&h), held.len(), "not copied once slow");
+    h.finish(&id, 10_000);
+    assert_eq!(h.outcome(&id), engine_outcome(&experiment("")));
+}
