@@ -29,7 +29,7 @@ fn escape(s: &str) -> String {
 /// same order and colours as the curves).
 pub fn line_chart(title: &str, y_label: &str, series: &[Series]) -> String {
     let scale = ChartScale::of(series);
-    let (n, lo, hi) = (scale.n, scale.lo, scale.hi);
+    let n = scale.n;
     let (x, y) = (|i| scale.x(i), |v| scale.y(v));
     let mut svg = String::new();
     let _ = write!(
@@ -40,23 +40,7 @@ pub fn line_chart(title: &str, y_label: &str, series: &[Series]) -> String {
         (LEFT + W - RIGHT) / 2.0,
         escape(title)
     );
-    for k in 0..=4 {
-        let v = lo + (hi - lo) * k as f64 / 4.0;
-        let _ = writeln!(
-            svg,
-            "<line x1=\"{LEFT}\" x2=\"{}\" y1=\"{y0:.1}\" y2=\"{y0:.1}\" stroke=\"#ddd\"/><text x=\"{}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>",
-            W - RIGHT,
-            LEFT - 6.0,
-            y(v) + 4.0,
-            format_tick(v),
-            y0 = y(v)
-        );
-    }
-    let ticks = (n - 1).clamp(1, 10);
-    for k in 0..=ticks {
-        let g = (n - 1) * k / ticks;
-        let _ = writeln!(svg, "<text x=\"{:.1}\" y=\"{}\" text-anchor=\"middle\">{g}</text>", x(g), H - BOTTOM + 18.0);
-    }
+    svg_ticks(&mut svg, &scale.ticks, scale.step, n, x, y);
     let _ = writeln!(
         svg,
         "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">generation</text>\n<text x=\"16\" y=\"{}\" transform=\"rotate(-90 16 {})\" text-anchor=\"middle\">{}</text>",
@@ -111,6 +95,9 @@ struct ChartScale {
     n: usize,
     lo: f64,
     hi: f64,
+    /// Round values from `lo` to `hi` (the axis spans exactly the ticks), and their step.
+    ticks: Vec<f64>,
+    step: f64,
 }
 
 impl ChartScale {
@@ -125,7 +112,9 @@ impl ChartScale {
         if hi - lo < 1e-12 {
             hi = lo + 1.0;
         }
-        ChartScale { n, lo, hi }
+        let (ticks, step) = nice_ticks(lo, hi, 5);
+        let (lo, hi) = (ticks[0], ticks[ticks.len() - 1]);
+        ChartScale { n, lo, hi, ticks, step }
     }
 
     /// Canvas x of generation `i`.
@@ -137,6 +126,25 @@ impl ChartScale {
     fn y(&self, v: f64) -> f64 {
         TOP + (H - TOP - BOTTOM) * (1.0 - (v - self.lo) / (self.hi - self.lo))
     }
+}
+
+/// `#rrggbb` of a hue (degrees), saturation and lightness (0..1): written out, since SVG
+/// 1.1 viewers need not read `hsl()`.
+fn hsl_hex(hue: f64, saturation: f64, lightness: f64) -> String {
+    let c = (1.0 - (2.0 * lightness - 1.0).abs()) * saturation;
+    let h = hue / 60.0;
+    let x = c * (1.0 - (h % 2.0 - 1.0).abs());
+    let (r, g, b) = match h as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    let m = lightness - c / 2.0;
+    let byte = |v: f64| ((v + m) * 255.0).round().clamp(0.0, 255.0) as u8;
+    format!("#{:02x}{:02x}{:02x}", byte(r), byte(g), byte(b))
 }
 
 /// `#rgb` or `#rrggbb` as bytes (black for anything else).
@@ -157,22 +165,23 @@ pub fn line_chart_png(title: &str, y_label: &str, series: &[Series]) -> Vec<u8> 
     const FRAME: u8 = 2;
     const TEXT: u8 = 3;
     let scale = ChartScale::of(series);
-    let (n, lo, hi) = (scale.n, scale.lo, scale.hi);
+    let n = scale.n;
     let (x, y) = (|i| scale.x(i) as f32, |v| scale.y(v) as f32);
     let mut r = Raster::new(W as u32, H as u32); // colour 0: the white background
     let text_width = |s: &str, scale: i32| s.chars().count() as i32 * CHAR_WIDTH * scale;
-    r.text(((LEFT + W - RIGHT) / 2.0) as i32 - text_width(title, 2) / 2, 12, title, 2, TEXT);
+    // A long experiment name gets the small font rather than running off the image.
+    let title_scale = if text_width(title, 2) <= W as i32 - 20 { 2 } else { 1 };
+    let title_x = (((LEFT + W - RIGHT) / 2.0) as i32 - text_width(title, title_scale) / 2).max(4);
+    r.text(title_x, 12, title, title_scale, TEXT);
     r.text(8, 12, y_label, 2, TEXT);
-    for k in 0..=4 {
-        let v = lo + (hi - lo) * k as f64 / 4.0;
+    for &v in &scale.ticks {
         r.line((LEFT as f32, y(v)), ((W - RIGHT) as f32, y(v)), 1.0, GRID);
-        let label = format_tick(v);
+        let label = format_tick(v, scale.step);
         r.text(LEFT as i32 - 6 - text_width(&label, 2), y(v) as i32 - 5, &label, 2, TEXT);
     }
-    let ticks = (n - 1).clamp(1, 10);
-    for k in 0..=ticks {
-        let g = ((n - 1) * k / ticks).to_string();
-        r.text(x((n - 1) * k / ticks) as i32 - text_width(&g, 2) / 2, (H - BOTTOM) as i32 + 8, &g, 2, TEXT);
+    for g in generation_ticks(n) {
+        let label = g.to_string();
+        r.text(x(g) as i32 - text_width(&label, 2) / 2, (H - BOTTOM) as i32 + 8, &label, 2, TEXT);
     }
     r.text(((LEFT + W - RIGHT) / 2.0) as i32 - text_width("generation", 2) / 2, H as i32 - 20, "generation", 2, TEXT);
     let (x0, y0, x1, y1) = (LEFT as f32, TOP as f32, (W - RIGHT) as f32, (H - BOTTOM) as f32);
@@ -206,14 +215,57 @@ pub fn line_chart_png(title: &str, y_label: &str, series: &[Series]) -> Vec<u8> 
     bytes
 }
 
-fn format_tick(v: f64) -> String {
-    if v.abs() >= 1000.0 {
-        format!("{v:.0}")
-    } else if v.abs() >= 10.0 {
-        format!("{v:.1}")
-    } else {
-        format!("{v:.3}")
+/// Round tick values covering `[lo, hi]`: about `target` steps of 1, 2 or 5 times a power
+/// of ten (Heckbert's "nice numbers"), from the last multiple of the step at or below `lo`
+/// to the first at or above `hi`. Each value is `k * step` for an integer `k`, so 0.3
+/// is not printed as 0.30000000000000004.
+pub fn nice_ticks(lo: f64, hi: f64, target: usize) -> (Vec<f64>, f64) {
+    let raw = (hi - lo).max(1e-12) / target.max(1) as f64;
+    let magnitude = 10f64.powf(raw.log10().floor());
+    let step = magnitude
+        * match raw / magnitude {
+            n if n < 1.5 => 1.0,
+            n if n < 3.0 => 2.0,
+            n if n < 7.0 => 5.0,
+            _ => 10.0,
+        };
+    let (first, last) = ((lo / step).floor() as i64, (hi / step).ceil() as i64);
+    ((first..=last).map(|k| k as f64 * step).collect(), step)
+}
+
+/// Value grid lines with their labels, and generation labels, of a chart whose canvas
+/// positions are `x` (generation) and `y` (value).
+fn svg_ticks(svg: &mut String, ticks: &[f64], step: f64, n: usize, x: impl Fn(usize) -> f64, y: impl Fn(f64) -> f64) {
+    for &v in ticks {
+        let _ = writeln!(
+            svg,
+            "<line x1=\"{LEFT}\" x2=\"{}\" y1=\"{y0:.1}\" y2=\"{y0:.1}\" stroke=\"#ddd\"/><text x=\"{}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>",
+            W - RIGHT,
+            LEFT - 6.0,
+            y(v) + 4.0,
+            format_tick(v, step),
+            y0 = y(v)
+        );
     }
+    for g in generation_ticks(n) {
+        let _ = writeln!(svg, "<text x=\"{:.1}\" y=\"{}\" text-anchor=\"middle\">{g}</text>", x(g), H - BOTTOM + 18.0);
+    }
+}
+
+/// A tick label with as many decimals as the step needs (none for 5, one for 0.5).
+fn format_tick(v: f64, step: f64) -> String {
+    if v == 0.0 {
+        return "0".to_string(); // not "0.0", nor "-0"
+    }
+    let decimals = (-step.log10().floor()).max(0.0) as usize;
+    format!("{v:.decimals$}")
+}
+
+/// Generation ticks: round steps (at least 1) within `0..n`.
+fn generation_ticks(n: usize) -> Vec<usize> {
+    let (ticks, _) = nice_ticks(0.0, (n.max(2) - 1) as f64, 8);
+    let step = ticks.get(1).copied().unwrap_or(1.0).max(1.0) as usize;
+    (0..n).step_by(step).collect()
 }
 
 /// The genome drawn in layers (Figure 2.4b of the report): inputs on the left with their
@@ -254,11 +306,19 @@ pub fn network(genome: &neatwalk_shared::Genome, input_names: &[String], output_
         per_column[column(i)] += 1;
     }
     let rows = per_column.iter().copied().max().unwrap_or(1).max(1);
-    let (w, h) = (220.0 + 140.0 * columns as f64, 60.0 + 28.0 * rows as f64);
+    // Room above and below the nodes for the arcs of long genes, and for the legend.
+    let (w, h) = (220.0 + 110.0 * columns as f64, 110.0 + 28.0 * rows as f64);
     let pos = |i: usize| {
         let c = column(i);
         let n = per_column[c].max(1) as f64;
-        (150.0 + (w - 300.0) * c as f64 / columns as f64, 30.0 + (h - 60.0) * (slot[i] as f64 + 0.5) / n)
+        // A column of one hidden node sits a little off the middle, alternately up and
+        // down, so that a chain does not lie on the line of the input and output it joins.
+        let stagger = if genome.nodes[i].kind == NodeKind::Hidden && per_column[c] == 1 {
+            if c % 2 == 0 { -12.0 } else { 12.0 }
+        } else {
+            0.0
+        };
+        (150.0 + (w - 300.0) * c as f64 / columns as f64, 40.0 + (h - 110.0) * (slot[i] as f64 + 0.5) / n + stagger)
     };
     let max_w = genome.connections.iter().map(|c| c.weight.abs()).fold(1e-9, f64::max);
     let mut svg = format!(
@@ -269,9 +329,15 @@ pub fn network(genome: &neatwalk_shared::Genome, input_names: &[String], output_
         let ((x1, y1), (x2, y2)) = (pos(a), pos(b));
         let colour = if c.weight >= 0.0 { "#c0392b" } else { "#2471a3" };
         let dash = if c.enabled { "" } else { " stroke-dasharray=\"4 3\" opacity=\"0.5\"" };
+        // A gene that skips columns is an arc, bent by its span (up for even innovations,
+        // down for odd), so it never lies on top of the chain it skips; a gene between
+        // neighbouring columns is straight.
+        let span = column(b).abs_diff(column(a));
+        let bend = if span > 1 { 14.0 * span as f64 * if c.innovation % 2 == 0 { -1.0 } else { 1.0 } } else { 0.0 };
+        let (cx, cy) = ((x1 + x2) / 2.0, (y1 + y2) / 2.0 + bend);
         let _ = writeln!(
             svg,
-            "<line class=\"gene\" data-innovation=\"{}\" data-enabled=\"{}\" x1=\"{x1:.1}\" y1=\"{y1:.1}\" x2=\"{x2:.1}\" y2=\"{y2:.1}\" stroke=\"{colour}\" stroke-width=\"{:.2}\"{dash}/>",
+            "<path class=\"gene\" data-innovation=\"{}\" data-enabled=\"{}\" d=\"M{x1:.1},{y1:.1} Q{cx:.1},{cy:.1} {x2:.1},{y2:.1}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"{:.2}\"{dash}/>",
             c.innovation,
             c.enabled,
             0.5 + 3.0 * c.weight.abs() / max_w
@@ -292,19 +358,34 @@ pub fn network(genome: &neatwalk_shared::Genome, input_names: &[String], output_
         let label = match n.kind {
             NodeKind::Input => input_names.get(i).cloned(),
             NodeKind::Output => output_names.get(n.id.0 as usize - genome.num_inputs as usize).cloned(),
-            NodeKind::Hidden => None,
+            NodeKind::Hidden => Some(n.id.0.to_string()),
         };
         if let Some(label) = label {
-            let (anchor, dx) = if n.kind == NodeKind::Input { ("end", -11.0) } else { ("start", 11.0) };
+            // Inputs are named on the left, outputs on the right, hidden nodes by id above.
+            let (anchor, dx, dy) = match n.kind {
+                NodeKind::Input => ("end", -11.0, 4.0),
+                NodeKind::Output => ("start", 11.0, 4.0),
+                NodeKind::Hidden => ("middle", 0.0, -10.0),
+            };
             let _ = writeln!(
                 svg,
                 "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"{anchor}\">{}</text>",
                 x + dx,
-                y + 4.0,
+                y + dy,
                 escape(&label)
             );
         }
     }
+    let ly = h - 14.0;
+    let _ = writeln!(
+        svg,
+        "<g class=\"legend\" font-size=\"10\"><line x1=\"10\" x2=\"30\" y1=\"{ly}\" y2=\"{ly}\" stroke=\"#c0392b\" stroke-width=\"2\"/><text x=\"34\" y=\"{}\">positive weight</text>\
+         <line x1=\"120\" x2=\"140\" y1=\"{ly}\" y2=\"{ly}\" stroke=\"#2471a3\" stroke-width=\"2\"/><text x=\"144\" y=\"{}\">negative</text>\
+         <line x1=\"200\" x2=\"220\" y1=\"{ly}\" y2=\"{ly}\" stroke=\"#555\" stroke-width=\"2\" stroke-dasharray=\"4 3\" opacity=\"0.5\"/><text x=\"224\" y=\"{}\">disabled; width: |weight| (max {max_w:.2}); hidden nodes by id</text></g>",
+        ly + 3.0,
+        ly + 3.0,
+        ly + 3.0
+    );
     svg.push_str("</svg>\n");
     svg
 }
@@ -321,7 +402,9 @@ pub fn species_stack(title: &str, generations: &[Vec<(u64, u32)>]) -> String {
             }
         }
     }
-    let total = generations.iter().map(|g| g.iter().map(|(_, s)| *s as f64).sum::<f64>()).fold(1.0, f64::max);
+    let peak = generations.iter().map(|g| g.iter().map(|(_, s)| *s as f64).sum::<f64>()).fold(1.0, f64::max);
+    let (y_ticks, y_step) = nice_ticks(0.0, peak, 5);
+    let total = y_ticks[y_ticks.len() - 1];
     let x = |i: usize| LEFT + (W - LEFT - RIGHT) * if n > 1 { i as f64 / (n - 1) as f64 } else { 0.5 };
     let y = |v: f64| TOP + (H - TOP - BOTTOM) * (1.0 - v / total);
     let mut svg = format!(
@@ -329,8 +412,10 @@ pub fn species_stack(title: &str, generations: &[Vec<(u64, u32)>]) -> String {
         (LEFT + W - RIGHT) / 2.0,
         escape(title)
     );
-    let palette =
-        ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
+    // Hues a golden angle apart: species next to each other (in creation order, so in the
+    // stack) never share a colour, however many there are.
+    let colour = |k: usize| hsl_hex((k as f64 * 137.508) % 360.0, 0.62, [0.52, 0.66, 0.42][k % 3]);
+    svg_ticks(&mut svg, &y_ticks, y_step, n, x, y);
     let mut below = vec![0.0f64; generations.len()];
     for (k, id) in ids.iter().enumerate() {
         let sizes: Vec<f64> =
@@ -345,18 +430,17 @@ pub fn species_stack(title: &str, generations: &[Vec<(u64, u32)>]) -> String {
             "<polygon class=\"species\" data-species=\"{id}\" data-sizes=\"{}\" points=\"{}\" fill=\"{}\" stroke=\"white\" stroke-width=\"0.5\"/>",
             data.join(" "),
             points.join(" "),
-            palette[k % palette.len()]
+            colour(k)
         );
         below = above;
     }
     let _ = writeln!(
         svg,
-        "<rect x=\"{LEFT}\" y=\"{TOP}\" width=\"{}\" height=\"{}\" fill=\"none\" stroke=\"#444\"/>\n<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">generation (0 to {})</text>\n<text x=\"16\" y=\"{}\" transform=\"rotate(-90 16 {})\" text-anchor=\"middle\">genomes per species (total {total})</text>",
+        "<rect x=\"{LEFT}\" y=\"{TOP}\" width=\"{}\" height=\"{}\" fill=\"none\" stroke=\"#444\"/>\n<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">generation</text>\n<text x=\"16\" y=\"{}\" transform=\"rotate(-90 16 {})\" text-anchor=\"middle\">genomes, stacked by species</text>",
         W - LEFT - RIGHT,
         H - TOP - BOTTOM,
         (LEFT + W - RIGHT) / 2.0,
         H - 12.0,
-        n - 1,
         H / 2.0,
         H / 2.0
     );
@@ -379,11 +463,98 @@ mod tests {
     }
 
     #[test]
+    fn a_chain_gets_a_column_per_node_and_no_gene_hides_another() {
+        // The XOR drawing that had its chain of hidden nodes on the line of input `b` and
+        // the output, with the gene b -> output drawn over all of it.
+        use neatwalk_shared::{Activation, ConnectionGene, Genome, NodeGene, NodeId, NodeKind};
+        let mut g = Genome::empty(3, 1, Activation::SteepSigmoid);
+        let chain = [1, 4, 5, 6, 7, 3];
+        for &id in &chain[1..5] {
+            g.insert_node(NodeGene { id: NodeId(id), kind: NodeKind::Hidden, bias: 0.0, activation: Activation::Tanh });
+        }
+        let mut genes: Vec<(u32, u32)> = chain.windows(2).map(|w| (w[0], w[1])).collect();
+        genes.push((1, 3));
+        for (innovation, &(a, b)) in genes.iter().enumerate() {
+            let gene = ConnectionGene {
+                innovation: innovation as u64,
+                input: NodeId(a),
+                output: NodeId(b),
+                weight: 1.0,
+                enabled: true,
+            };
+            g.insert_connection(gene);
+        }
+        let names = ["a".to_string(), "b".to_string(), "bias".to_string()];
+        let svg = network(&g, &names, &["a xor b".to_string()]);
+        let number = |text: &str, key: &str| -> f64 {
+            let at = text.find(key).unwrap() + key.len();
+            text[at..].split('"').next().unwrap().parse().unwrap()
+        };
+        let nodes: Vec<(f64, f64)> = svg
+            .lines()
+            .filter(|l| l.contains("class=\"node\""))
+            .map(|l| (number(l, "cx=\""), number(l, "cy=\"")))
+            .collect();
+        assert_eq!(nodes.len(), 8);
+        for (i, p) in nodes.iter().enumerate() {
+            assert!(nodes[i + 1..].iter().all(|q| (p.0 - q.0).abs() + (p.1 - q.1).abs() > 10.0), "two nodes at {p:?}");
+        }
+        // One column per node of the chain: six distinct x positions along it.
+        let mut xs: Vec<i64> = nodes.iter().map(|p| p.0 as i64).collect();
+        xs.sort();
+        xs.dedup();
+        assert_eq!(xs.len(), 6, "{xs:?}");
+        // The gene that skips the chain is bent away from it; every gene is drawn.
+        assert_eq!(svg.matches("class=\"gene\"").count(), 6);
+        let skip = svg.lines().find(|l| l.contains("data-innovation=\"5\"")).unwrap();
+        let d: Vec<f64> = skip
+            .split(" d=\"")
+            .nth(1)
+            .unwrap()
+            .split('"')
+            .next()
+            .unwrap()
+            .split(['M', 'Q', ' ', ','])
+            .filter(|t| !t.is_empty())
+            .map(|t| t.parse().unwrap())
+            .collect();
+        let (y1, cy, y2) = (d[1], d[3], d[5]);
+        assert!((cy - (y1 + y2) / 2.0).abs() > 30.0, "the long gene is straight: {d:?}");
+        assert!(svg.contains(">4</text>") && svg.contains(">7</text>"), "hidden nodes are labelled");
+        assert!(svg.contains("class=\"legend\""));
+    }
+
+    #[test]
     fn species_bands_carry_their_sizes() {
         let svg = species_stack("s", &[vec![(0, 10), (1, 5)], vec![(1, 12), (2, 3)]]);
         assert!(svg.contains("data-species=\"0\" data-sizes=\"10 0\""));
         assert!(svg.contains("data-species=\"1\" data-sizes=\"5 12\""));
         assert!(svg.contains("data-species=\"2\" data-sizes=\"0 3\""));
+        // Neighbouring bands never share a colour.
+        let fills: Vec<&str> = svg.match_indices("fill=\"#").map(|(i, _)| &svg[i + 6..i + 13]).collect();
+        assert_eq!(fills.len(), 3, "{fills:?}");
+        assert!(fills.windows(2).all(|w| w[0] != w[1]), "{fills:?}");
+        assert_eq!(hsl_hex(0.0, 1.0, 0.5), "#ff0000");
+        assert_eq!(hsl_hex(240.0, 1.0, 0.5), "#0000ff");
+    }
+
+    #[test]
+    fn ticks_are_round_and_cover_the_data() {
+        // The fitness axis of an XOR run used to read 0.055 / 4.035 / 8.014.
+        let (ticks, step) = nice_ticks(0.055, 8.014, 5);
+        assert_eq!((ticks.clone(), step), (vec![0.0, 2.0, 4.0, 6.0, 8.0, 10.0], 2.0));
+        let labels: Vec<String> = ticks.iter().map(|&v| format_tick(v, step)).collect();
+        assert_eq!(labels, ["0", "2", "4", "6", "8", "10"]);
+        let (ticks, step) = nice_ticks(43.1, 46.8, 5);
+        assert_eq!(step, 1.0);
+        assert!(ticks[0] <= 43.1 && *ticks.last().unwrap() >= 46.8);
+        let (ticks, step) = nice_ticks(-0.27, 0.12, 5);
+        let labels: Vec<String> = ticks.iter().map(|&v| format_tick(v, step)).collect();
+        assert_eq!(labels, ["-0.3", "-0.2", "-0.1", "0", "0.1", "0.2"]);
+        // Generations: whole steps within the run (0 / 9 / 19 / 28 before).
+        assert_eq!(generation_ticks(29), vec![0, 5, 10, 15, 20, 25]);
+        assert_eq!(generation_ticks(1), vec![0]);
+        assert_eq!(generation_ticks(4), vec![0, 1, 2, 3]);
     }
 
     #[test]

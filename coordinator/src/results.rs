@@ -107,7 +107,15 @@ pub fn write(
         colour,
         values: stats.iter().map(|s| f(s)).collect(),
     };
-    let title = format!("{experiment_id}: fitness per generation");
+    // Titles name the experiment as its author did, and its task.
+    let heading = match crate::experiment::Experiment::parse(&stored.source) {
+        Ok(e) if !e.experiment.name.is_empty() => {
+            format!("{} ({}, {experiment_id})", e.experiment.name, e.experiment.task)
+        }
+        Ok(e) => format!("{experiment_id} ({})", e.experiment.task),
+        Err(_) => experiment_id.to_string(),
+    };
+    let title = format!("{heading}: fitness");
     let curves = [
         curve("max", "#c0392b", |s| s.max_fitness),
         curve("mean", "#2471a3", |s| s.mean_fitness),
@@ -118,10 +126,7 @@ pub fn write(
     std::fs::write(out.join("fitness.svg"), chart)?;
     let species: Vec<Vec<(u64, u32)>> =
         stats.iter().map(|s| s.species_ids.iter().copied().zip(s.species_sizes.iter().copied()).collect()).collect();
-    std::fs::write(
-        out.join("species.svg"),
-        crate::plot::species_stack(&format!("{experiment_id}: species"), &species),
-    )?;
+    std::fs::write(out.join("species.svg"), crate::plot::species_stack(&format!("{heading}: species"), &species))?;
     if let Some((_, state)) = store.last_state(experiment_id)? {
         let p = crate::neat::Population::from_json(&state).context("the stored engine state is corrupt")?;
         let genomes: Vec<_> = p.members().iter().map(|m| &m.genome).collect();
@@ -330,7 +335,7 @@ fn write_report(
 ) -> anyhow::Result<()> {
     let read = |name: &str| std::fs::read_to_string(out.join(name)).unwrap_or_default();
     let mut html = String::from(
-        "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>neatwalk report</title>\n<style>body{font-family:sans-serif;max-width:1000px;margin:2em auto}table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}pre{background:#f6f6f6;padding:1em}</style></head><body>\n",
+        "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>neatwalk report</title>\n<style>body{font-family:sans-serif;max-width:1000px;margin:2em auto}table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}pre{background:#f6f6f6;padding:1em}svg{max-width:100%;height:auto}</style></head><body>\n",
     );
     writeln!(html, "<h1>{}</h1>", html_escape(summary["experiment_id"].as_str().unwrap_or("experiment")))?;
     writeln!(html, "<h2>Summary</h2><pre>{}</pre>", html_escape(&serde_json::to_string_pretty(summary)?))?;
