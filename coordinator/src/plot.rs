@@ -307,7 +307,10 @@ pub fn network(genome: &neatwalk_shared::Genome, input_names: &[String], output_
     }
     let rows = per_column.iter().copied().max().unwrap_or(1).max(1);
     // Room above and below the nodes for the arcs of long genes, and for the legend.
-    let (w, h) = (220.0 + 110.0 * columns as f64, 110.0 + 28.0 * rows as f64);
+    // At least 110 px between columns, and 360 px from inputs to outputs, so that a network
+    // without hidden nodes (often 90 genes) is not drawn in a sliver.
+    let spacing = (360.0 / columns as f64).max(110.0);
+    let (w, h) = (300.0 + spacing * columns as f64, 110.0 + 28.0 * rows as f64);
     let pos = |i: usize| {
         let c = column(i);
         let n = per_column[c].max(1) as f64;
@@ -318,7 +321,7 @@ pub fn network(genome: &neatwalk_shared::Genome, input_names: &[String], output_
         } else {
             0.0
         };
-        (150.0 + (w - 300.0) * c as f64 / columns as f64, 40.0 + (h - 110.0) * (slot[i] as f64 + 0.5) / n + stagger)
+        (150.0 + spacing * c as f64, 40.0 + (h - 110.0) * (slot[i] as f64 + 0.5) / n + stagger)
     };
     let max_w = genome.connections.iter().map(|c| c.weight.abs()).fold(1e-9, f64::max);
     let mut svg = format!(

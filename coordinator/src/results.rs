@@ -107,13 +107,11 @@ pub fn write(
         colour,
         values: stats.iter().map(|s| f(s)).collect(),
     };
+    let experiment = crate::experiment::Experiment::parse(&stored.source).map_err(|e| anyhow::anyhow!("{e}"))?;
     // Titles name the experiment as its author did, and its task.
-    let heading = match crate::experiment::Experiment::parse(&stored.source) {
-        Ok(e) if !e.experiment.name.is_empty() => {
-            format!("{} ({}, {experiment_id})", e.experiment.name, e.experiment.task)
-        }
-        Ok(e) => format!("{experiment_id} ({})", e.experiment.task),
-        Err(_) => experiment_id.to_string(),
+    let heading = match experiment.experiment.name.as_str() {
+        "" => format!("{experiment_id} ({})", experiment.experiment.task),
+        name => format!("{name} ({}, {experiment_id})", experiment.experiment.task),
     };
     let title = format!("{heading}: fitness");
     let curves = [
@@ -132,7 +130,6 @@ pub fn write(
         let genomes: Vec<_> = p.members().iter().map(|m| &m.genome).collect();
         std::fs::write(out.join("population-final.json"), serde_json::to_string(&genomes)?)?;
     }
-    let experiment = crate::experiment::Experiment::parse(&stored.source).map_err(|e| anyhow::anyhow!("{e}"))?;
     let validation = validate(&experiment, &generations)?;
     if let Some(v) = &validation {
         std::fs::write(out.join("validation.json"), serde_json::to_string_pretty(v)?)?;
@@ -176,7 +173,7 @@ pub fn write(
         })),
     });
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
-    write_report(out, &stored.source, &summary, &gifs, generalisation.as_ref())?;
+    write_report(out, &heading, &stored.source, &summary, &gifs, generalisation.as_ref())?;
     Ok(summary)
 }
 
@@ -320,6 +317,17 @@ fn base64(bytes: &[u8]) -> String {
     s
 }
 
+/// A figure for a table people read: whole numbers as they are, others to 4 significant
+/// digits (0.0001235, 12.35, 43.82), never in exponent form.
+fn round_for_people(v: f64) -> String {
+    if v.fract() == 0.0 && v.abs() < 1e15 {
+        return format!("{v:.0}");
+    }
+    let magnitude = v.abs().log10().floor() as i32;
+    let decimals = (3 - magnitude).clamp(0, 12) as usize;
+    format!("{v:.decimals$}")
+}
+
 fn html_escape(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
@@ -328,6 +336,7 @@ fn html_escape(s: &str) -> String {
 /// settings, the summary, the plots, the gaits and the per-generation table.
 fn write_report(
     out: &Path,
+    heading: &str,
     source: &str,
     summary: &serde_json::Value,
     gifs: &[String],
@@ -337,8 +346,32 @@ fn write_report(
     let mut html = String::from(
         "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>neatwalk report</title>\n<style>body{font-family:sans-serif;max-width:1000px;margin:2em auto}table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}pre{background:#f6f6f6;padding:1em}svg{max-width:100%;height:auto}</style></head><body>\n",
     );
-    writeln!(html, "<h1>{}</h1>", html_escape(summary["experiment_id"].as_str().unwrap_or("experiment")))?;
-    writeln!(html, "<h2>Summary</h2><pre>{}</pre>", html_escape(&serde_json::to_string_pretty(summary)?))?;
+    writeln!(html, "<h1>{}</h1>", html_escape(heading))?;
+    // The summary as a table of its fields (nested values as compact JSON).
+    html.push_str("<h2>Summary</h2>\n<table class=\"summary\">\n");
+    for (key, value) in summary.as_object().into_iter().flatten() {
+        let plain = |v: &serde_json::Value| match v {
+            serde_json::Value::String(s) => s.clone(),
+            serde_json::Value::Number(n) => n.as_f64().map_or_else(|| n.to_string(), round_for_people),
+            other => other.to_string(),
+        };
+        let shown = match value {
+            // A nested record (the best's metrics, the generalisation table) as
+            // `key value` pairs that wrap, rather than one line of JSON off the page.
+            serde_json::Value::Object(fields) => {
+                fields.iter().map(|(k, v)| format!("{k} {}", plain(v))).collect::<Vec<_>>().join("; ")
+            }
+            serde_json::Value::Array(items) => items.iter().map(plain).collect::<Vec<_>>().join(", "),
+            other => plain(other),
+        };
+        writeln!(
+            html,
+            "<tr><th style=\"text-align:left\">{}</th><td style=\"text-align:left\">{}</td></tr>",
+            html_escape(key),
+            html_escape(&shown)
+        )?;
+    }
+    html.push_str("</table>\n");
     writeln!(
         html,
         "<h2>Fitness</h2>\n{}\n<h2>Species</h2>\n{}\n<h2>Best network</h2>\n{}",
@@ -354,26 +387,48 @@ fn write_report(
         )?;
     }
     if !gifs.is_empty() {
-        html.push_str("<h2>Gaits</h2>\n");
+        html.push_str(
+            "<h2>Gaits</h2>\n<p>Torso dark, right leg blue, left leg orange; the grey band is the ground \
+             (its relief drawn to scale), the red line marks the start.</p>\n",
+        );
+        // Identical replays (an elite carried over under a new id) are shown once, with
+        // every generation they stand for.
+        let mut shown: Vec<(Vec<u8>, Vec<&str>)> = Vec::new();
         for g in gifs {
             let bytes = std::fs::read(out.join(g))?;
+            match shown.iter_mut().find(|(b, _)| *b == bytes) {
+                Some((_, names)) => names.push(g),
+                None => shown.push((bytes, vec![g])),
+            }
+        }
+        for (bytes, names) in &shown {
+            let caption: Vec<&str> =
+                names.iter().map(|n| n.trim_start_matches("gait-").trim_end_matches(".gif")).collect();
             writeln!(
                 html,
-                "<figure style=\"display:inline-block\"><img alt=\"{g}\" src=\"data:image/gif;base64,{}\"><figcaption>{g}</figcaption></figure>",
-                base64(&bytes)
+                "<figure style=\"display:inline-block\"><img alt=\"{}\" src=\"data:image/gif;base64,{}\"><figcaption>{}</figcaption></figure>",
+                names[0],
+                base64(bytes),
+                html_escape(&caption.join(", "))
             )?;
         }
     }
-    html.push_str("<h2>Generations</h2>\n<table>\n");
+    // Every generation, figures rounded for reading (stats.csv has them in full), in a
+    // box that scrolls rather than widening the page.
+    html.push_str("<h2>Generations</h2>\n<div style=\"overflow:auto;max-height:30em\">\n<table>\n");
     for (i, line) in read("stats.csv").lines().enumerate() {
         let cell = if i == 0 { "th" } else { "td" };
         html.push_str("<tr>");
         for c in line.split(',') {
-            write!(html, "<{cell}>{}</{cell}>", html_escape(c))?;
+            let text = match c.parse::<f64>() {
+                Ok(v) if i > 0 => round_for_people(v),
+                _ => c.to_string(),
+            };
+            write!(html, "<{cell}>{}</{cell}>", html_escape(&text))?;
         }
         html.push_str("</tr>\n");
     }
-    writeln!(html, "</table>\n<h2>Experiment file</h2><pre>{}</pre>\n</body></html>", html_escape(source))?;
+    writeln!(html, "</table>\n</div>\n<h2>Experiment file</h2><pre>{}</pre>\n</body></html>", html_escape(source))?;
     std::fs::write(out.join("report.html"), html)?;
     Ok(())
 }
@@ -510,6 +565,15 @@ mod compare_tests {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn figures_are_rounded_for_people() {
+        assert_eq!(round_for_people(43.81503120), "43.82");
+        assert_eq!(round_for_people(0.000123456), "0.0001235");
+        assert_eq!(round_for_people(16051.7), "16052");
+        assert_eq!(round_for_people(150.0), "150");
+        assert_eq!(round_for_people(-0.5), "-0.5000");
+    }
 
     #[test]
     fn base64_reference_values() {

@@ -62,7 +62,18 @@ fn a_killed_worker_does_not_change_the_run() {
     let g: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(report.join("generalisation.json")).unwrap()).unwrap();
     assert_eq!(g["episodes"], 100);
-    assert!(std::fs::read_to_string(report.join("report.html")).unwrap().contains("Off the training episodes"));
+    let html = std::fs::read_to_string(report.join("report.html")).unwrap();
+    assert!(html.contains("Off the training episodes"));
+    // The report names the experiment and its task, shows the summary as a table and
+    // explains the gait pictures; byte-identical GIFs (an elite under a new id) appear once.
+    assert!(html.contains("<h1>stand-test (biped-stand, "), "{}", &html[..300.min(html.len())]);
+    assert!(html.contains("<table class=\"summary\">") && html.contains("right leg blue, left leg orange"));
+    let mut distinct = std::collections::BTreeSet::new();
+    for g in [0, 1, 3, 4, 5] {
+        distinct.insert(std::fs::read(report.join(format!("gait-gen-{g:04}.gif"))).unwrap());
+        assert!(html.contains(&format!("gen-{g:04}")), "generation {g} is named in a caption");
+    }
+    assert_eq!(html.matches("<img alt=\"gait-gen-").count(), distinct.len());
     // Biped results come with gait GIFs: generations 0, 1, 3, 4 and the last (5).
     for g in [0, 1, 3, 4, 5] {
         let gif = std::fs::read(report.join(format!("gait-gen-{g:04}.gif"))).unwrap();
