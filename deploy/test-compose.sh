@@ -2,7 +2,7 @@
 # The compose cluster, tested for real on the local Docker engine.
 #
 # Builds a Debian base image with debootstrap (no registry is needed), the neatwalk image
-# from host-built release binaries, starts deploy/docker-compose.yml with 3 workers,
+# from host-built binaries (release, or dev with NEATWALK_COMPOSE_PROFILE=dev), starts deploy/docker-compose.yml with 3 workers,
 # submits assets/experiments/xor.toml and a short biped experiment from the host through
 # the published port, kills one worker container in the middle of the biped run, and
 # checks that both results are identical to an embedded run of the same files and seeds.
@@ -19,7 +19,16 @@ BASE_IMAGE=${NEATWALK_BASE_IMAGE:-neatwalk-base:bookworm}
 MIRROR=${NEATWALK_DEBIAN_MIRROR:-http://deb.debian.org/debian}
 IMAGE=neatwalk:compose-test-$$
 PROJECT=neatwalktest$$
-BIN=$ROOT/target/release
+# The binaries put in the image: release (the default, what deploy/Dockerfile ships) or
+# dev (what `cargo test` has just built; .ci/run uses it to save a second full build).
+PROFILE=${NEATWALK_COMPOSE_PROFILE:-release}
+case $PROFILE in
+    release) BIN=$ROOT/target/release BUILD=(cargo build --release --locked --bin coordinator --bin worker) ;;
+    # `cargo test --workspace` builds these binaries with the workspace's features; a plain
+    # `cargo build --bin` would resolve other features and rebuild half the dependencies.
+    dev) BIN=$ROOT/target/debug BUILD=(cargo test --workspace --locked --no-run) ;;
+    *) echo "NEATWALK_COMPOSE_PROFILE must be release or dev, got $PROFILE" >&2; exit 2 ;;
+esac
 WORK=$(mktemp -d /tmp/neatwalk-compose.XXXXXX)
 CLIENT_TOKEN=client-$RANDOM$RANDOM
 WORKER_TOKEN=worker-$RANDOM$RANDOM
@@ -60,9 +69,9 @@ else
     rm -rf "$WORK/rootfs"
 fi
 
-# 2. The image, from the release binaries built on this host.
-log "cargo build --release (coordinator, worker)"
-cargo build --release --locked --bin coordinator --bin worker
+# 2. The image, from the binaries built on this host.
+log "${BUILD[*]}"
+"${BUILD[@]}"
 mkdir "$WORK/context"
 cp "$BIN/coordinator" "$BIN/worker" deploy/Dockerfile "$WORK/context/"
 docker build -q -f "$WORK/context/Dockerfile" --build-arg BASE="$BASE_IMAGE" -t "$IMAGE" "$WORK/context" >/dev/null
