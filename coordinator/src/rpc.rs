@@ -43,7 +43,8 @@ struct State {
     core: Core,
     streams: BTreeMap<ConnId, WorkerTx>,
     watchers: BTreeMap<String, broadcast::Sender<v1::ExperimentEvent>>,
-    /// Stored experiments that no longer parse: listed, never run.
+    /// Stored experiments that cannot run (they no longer parse, or building their first
+    /// population failed): listed, never run.
     broken: BTreeMap<String, v1::Experiment>,
     /// Accepted and stored experiments whose first population is still being built (off
     /// the runtime: a large population takes seconds to speciate), as they are shown.
