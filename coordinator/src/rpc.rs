@@ -88,7 +88,14 @@ struct Shared {
     store: StoreWriter,
     /// Where a submitted experiment's relative `task.urdf` is read from (`--data`).
     urdf_base: std::path::PathBuf,
+    /// First populations being built at once. A submit answers before its population
+    /// exists, so without a bound a client could queue any number of 100,000-genome builds
+    /// on the blocking pool; with it they wait their turn and the cores stay available.
+    builds: Arc<tokio::sync::Semaphore>,
 }
+
+/// First populations built at once (see `Shared::builds`).
+const CONCURRENT_BUILDS: usize = 2;
 
 /// The coordinator: cheap to clone, shared by both services and the ticker.
 #[derive(Clone)]
@@ -216,7 +223,12 @@ impl Coordinator {
         };
         state.run_effects(&writer);
         Ok(Coordinator {
-            shared: Arc::new(Shared { state: Mutex::new(state), store: writer, urdf_base: urdf_base.to_path_buf() }),
+            shared: Arc::new(Shared {
+                state: Mutex::new(state),
+                store: writer,
+                urdf_base: urdf_base.to_path_buf(),
+                builds: Arc::new(tokio::sync::Semaphore::new(CONCURRENT_BUILDS)),
+            }),
         })
     }
 
@@ -292,7 +304,10 @@ impl Coordinator {
         let me = self.clone();
         let run_id = id.clone();
         tokio::spawn(async move {
+            // The semaphore is never closed, so the permit always comes.
+            let permit = me.shared.builds.clone().acquire_owned().await;
             let built = tokio::task::spawn_blocking(move || {
+                let _permit = permit;
                 let population = experiment.first_population();
                 (experiment, population)
             })
