@@ -35,6 +35,22 @@ fn clean_run(name: &str, text: &str, workers: usize) -> String {
     outcome(&c.report(&id).unwrap()).unwrap()
 }
 
+/// Runs an experiment on `workers` workers, SIGKILLs the first in the middle of the
+/// second generation, and returns the cluster, the experiment id and its results folder.
+fn run_killing_a_worker(name: &str, text: &str, workers: usize) -> (Cluster, String, std::path::PathBuf) {
+    let mut c = Cluster::new(name);
+    c.start_coordinator().unwrap();
+    for _ in 0..workers {
+        c.add_worker(1).unwrap();
+    }
+    let id = c.submit(text).unwrap();
+    c.wait_generations(&id, 1, LONG).unwrap();
+    drop(c.workers.remove(0));
+    c.wait_finished(&id, LONG).unwrap();
+    let report = c.report(&id).unwrap();
+    (c, id, report)
+}
+
 #[test]
 fn one_two_and_four_workers_give_the_same_run() {
     let one = clean_run("w1", XOR, 1);
@@ -46,16 +62,7 @@ fn one_two_and_four_workers_give_the_same_run() {
 #[test]
 fn a_killed_worker_does_not_change_the_run() {
     let reference = clean_run("kill-ref", STAND, 1);
-    let mut c = Cluster::new("kill-worker");
-    c.start_coordinator().unwrap();
-    c.add_worker(1).unwrap();
-    c.add_worker(1).unwrap();
-    let id = c.submit(STAND).unwrap();
-    c.wait_generations(&id, 1, LONG).unwrap();
-    // SIGKILL the first worker in the middle of the next generation.
-    drop(c.workers.remove(0));
-    c.wait_finished(&id, LONG).unwrap();
-    let report = c.report(&id).unwrap();
+    let (c, id, report) = run_killing_a_worker("kill-worker", STAND, 2);
     assert_eq!(outcome(&report).unwrap(), reference);
     // Biped results come with the generalisation table: the best genome on 100 held-out
     // episodes of the run's own conditions.
@@ -102,16 +109,7 @@ fn a_killed_worker_does_not_change_the_run() {
 #[test]
 fn episodes_spread_over_workers_and_survive_a_kill_with_the_same_results() {
     let one = clean_run("ep1", STAND_EPISODES, 1);
-    let mut c = Cluster::new("ep3-kill");
-    c.start_coordinator().unwrap();
-    for _ in 0..3 {
-        c.add_worker(1).unwrap();
-    }
-    let id = c.submit(STAND_EPISODES).unwrap();
-    c.wait_generations(&id, 1, LONG).unwrap();
-    drop(c.workers.remove(0));
-    c.wait_finished(&id, LONG).unwrap();
-    let report = c.report(&id).unwrap();
+    let (_c, _id, report) = run_killing_a_worker("ep3-kill", STAND_EPISODES, 3);
     assert_eq!(outcome(&report).unwrap(), one, "3 workers, one killed, against 1 worker");
     // The stats carry the spread of the episodes; the best record, each episode.
     let stats = std::fs::read_to_string(report.join("stats.csv")).unwrap();
