@@ -7,7 +7,7 @@
 //!   every member already placed this generation.
 
 use super::config::{NeatConfig, SpeciationRule};
-use super::distance::distance;
+use super::distance::{GenePack, within};
 use neatwalk_shared::Genome;
 use serde::{Deserialize, Serialize};
 
@@ -56,12 +56,24 @@ pub fn speciate(
     for s in species.iter_mut() {
         s.members.clear();
     }
+    // The representatives in species order (a species founded in this generation is
+    // represented by its founder); under the all-members rule also every genome placed
+    // so far (`placed[g]` is genome `g`'s index there).
+    let mut representatives = GenePack::new(species.iter().map(|s| &s.representative), genomes.len() / 8);
+    let all_members = config.speciation == SpeciationRule::AllMembers;
+    let mut placed = GenePack::new(std::iter::empty(), if all_members { genomes.len() } else { 0 });
+    let mut probe = GenePack::new(std::iter::empty(), 1);
     for (index, genome) in genomes.iter().enumerate() {
-        let found = species.iter().position(|s| {
-            distance(genome, &s.representative, config) <= threshold
-                && (config.speciation == SpeciationRule::Representative
-                    || s.members.iter().all(|&m| distance(genome, genomes[m], config) <= threshold))
+        probe.clear();
+        probe.push(genome);
+        let me = probe.get(0);
+        let found = species.iter().enumerate().position(|(k, s)| {
+            within(me, representatives.get(k), config, threshold)
+                && (!all_members || s.members.iter().all(|&m| within(me, placed.get(m), config, threshold)))
         });
+        if all_members {
+            placed.push(genome);
+        }
         match found {
             Some(si) => species[si].members.push(index),
             None => {
@@ -73,6 +85,7 @@ pub fn speciate(
                     best_score: None,
                     last_improved: generation,
                 });
+                representatives.push(genome);
                 *next_species_id += 1;
             }
         }
