@@ -34,13 +34,15 @@ pub fn validation_task(name: &str, output_activation: Activation) -> Option<Box<
 }
 
 /// The paper's settings for a task on top of a preset (DPNV: population 1,000,
-/// c3 = 3.0, delta_t = 4.0, as NEAT-BENCHMARKS.md gives them).
+/// c3 = 3.0, delta_t = 4.0, as NEAT-BENCHMARKS.md gives them, and recurrent networks,
+/// which carry the velocities the inputs lack).
 pub fn paper_config(task: &str, preset: Preset) -> NeatConfig {
     let mut c = NeatConfig::preset(preset);
     if task == "dpnv" && preset == Preset::Canonical {
         c.population_size = 1000;
         c.weight_coefficient = 3.0;
         c.compatibility_threshold = 4.0;
+        c.network = neatwalk_shared::NetworkKind::Recurrent;
     }
     c
 }
@@ -138,7 +140,8 @@ pub fn run_many(
 }
 
 /// The summary line `neat-bench` prints last.
-pub fn summary(task: &str, preset: Preset, outcomes: &[RunOutcome]) -> serde_json::Value {
+pub fn summary(task: &str, config: &NeatConfig, outcomes: &[RunOutcome]) -> serde_json::Value {
+    let preset = config.preset;
     let solved: Vec<&RunOutcome> = outcomes.iter().filter(|o| o.solved).collect();
     let evals: Vec<f64> = solved.iter().map(|o| o.evaluations as f64).collect();
     let mean = |v: &[f64]| if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 };
@@ -148,6 +151,7 @@ pub fn summary(task: &str, preset: Preset, outcomes: &[RunOutcome]) -> serde_jso
     let mut json = serde_json::json!({
         "task": task,
         "preset": match preset { Preset::Reference => "reference", Preset::Canonical => "canonical" },
+        "network": config.network.name(),
         "runs": outcomes.len(),
         "solved": solved.len(),
         "mean_evaluations": mean(&evals),

@@ -4,8 +4,14 @@
 //! [`neatwalk_shared::Network`]) into straight-line code: one local per node, every
 //! weight a literal printed with Rust's shortest round-trip formatting (exact), the
 //! activation inlined, no allocation. Only the C library's `tanh`/`exp` are called.
+//!
+//! A recurrent network keeps its node values between calls, so its export is a state
+//! type (`<name>_state`, one `double` per computed node), a reset function that zeroes it
+//! (call it at the start of every episode, as the tasks do) and the step function, which
+//! reads the previous values from the state and writes the new ones back once all are
+//! computed: the arithmetic of `Network::activate` for `NetworkKind::Recurrent`.
 
-use neatwalk_shared::{Activation, Genome, Network};
+use neatwalk_shared::{Activation, Genome, Network, NetworkKind};
 
 /// The C expression of an activation applied to `x`.
 fn c_activation(a: Activation, x: &str) -> String {
@@ -61,11 +67,12 @@ fn provenance_lines(genome: &Genome, provenance: &str, input_names: &[String], o
     ];
     lines.extend(provenance.lines().map(str::to_string));
     lines.push(format!(
-        "{} inputs, {} outputs, {} hidden nodes, {} enabled connections",
+        "{} inputs, {} outputs, {} hidden nodes, {} enabled connections, {}",
         genome.num_inputs,
         genome.num_outputs,
         genome.hidden_count(),
-        genome.enabled_count()
+        genome.enabled_count(),
+        genome.network.name().replace('_', "-")
     ));
     for (i, n) in input_names.iter().enumerate() {
         lines.push(format!("in[{i}]: {n}"));
@@ -76,7 +83,9 @@ fn provenance_lines(genome: &Genome, provenance: &str, input_names: &[String], o
     lines
 }
 
-/// A C99 function `void <name>(const double in[I], double out[O])`.
+/// A C99 function `void <name>(const double in[I], double out[O])`; for a recurrent
+/// network `void <name>(<name>_state *state, const double in[I], double out[O])` and
+/// `void <name>_reset(<name>_state *state)`.
 pub fn to_c(
     genome: &Genome,
     name: &str,
@@ -85,24 +94,49 @@ pub fn to_c(
     output_names: &[String],
 ) -> Result<String, String> {
     let net = Network::compile(genome).map_err(|e| e.to_string())?;
-    let var = |s: u32| if (s as usize) < net.num_inputs() { format!("in[{s}]") } else { format!("v{s}") };
+    let ni = net.num_inputs() as u32;
+    let recurrent = net.kind() == NetworkKind::Recurrent;
+    let source = |s: u32| match s {
+        s if s < ni => format!("in[{s}]"),
+        s if recurrent => format!("state->v[{}]", s - ni),
+        s => format!("v{s}"),
+    };
     let mut c = String::from("/*\n");
     for l in provenance_lines(genome, provenance, input_names, output_names) {
         c.push_str(&format!(" * {}\n", l.replace("*/", "* /")));
     }
     c.push_str(" */\n#include <math.h>\n\n");
-    c.push_str(&format!("void {name}(const double in[{}], double out[{}])\n{{\n", net.num_inputs(), net.num_outputs()));
-    for (slot, sum, a) in nodes(&net, &var) {
+    let (ins, outs) = (net.num_inputs(), net.num_outputs());
+    if recurrent {
+        let n = net.nodes().len();
+        c.push_str(&format!(
+            "/* The network's state: every computed node's value of the previous call. */\n\
+             typedef struct {{ double v[{n}]; }} {name}_state;\n\n\
+             /* Call at the start of every episode. */\n\
+             void {name}_reset({name}_state *state)\n{{\n    for (int i = 0; i < {n}; i++) state->v[i] = 0.0;\n}}\n\n\
+             void {name}({name}_state *state, const double in[{ins}], double out[{outs}])\n{{\n"
+        ));
+    } else {
+        c.push_str(&format!("void {name}(const double in[{ins}], double out[{outs}])\n{{\n"));
+    }
+    for (slot, sum, a) in nodes(&net, &source) {
         c.push_str(&format!("    const double v{slot} = {};\n", c_activation(a, &sum)));
     }
+    if recurrent {
+        for n in net.nodes() {
+            c.push_str(&format!("    state->v[{}] = v{};\n", n.slot - ni, n.slot));
+        }
+    }
     for (i, s) in net.output_slots().iter().enumerate() {
-        c.push_str(&format!("    out[{i}] = {};\n", var(*s)));
+        c.push_str(&format!("    out[{i}] = v{s};\n"));
     }
     c.push_str("}\n");
     Ok(c)
 }
 
-/// A Rust function `pub fn <name>(input: &[f64; I], output: &mut [f64; O])`.
+/// A Rust function `pub fn <name>(input: &[f64; I], output: &mut [f64; O])`; for a
+/// recurrent network `pub fn <name>(state: &mut <name>_state, input: .., output: ..)`,
+/// the state type (`Default` is the reset state) and `pub fn <name>_reset(state)`.
 pub fn to_rust(
     genome: &Genome,
     name: &str,
@@ -111,21 +145,45 @@ pub fn to_rust(
     output_names: &[String],
 ) -> Result<String, String> {
     let net = Network::compile(genome).map_err(|e| e.to_string())?;
-    let var = |s: u32| if (s as usize) < net.num_inputs() { format!("input[{s}]") } else { format!("v{s}") };
+    let ni = net.num_inputs() as u32;
+    let recurrent = net.kind() == NetworkKind::Recurrent;
+    let source = |s: u32| match s {
+        s if s < ni => format!("input[{s}]"),
+        s if recurrent => format!("state.v[{}]", s - ni),
+        s => format!("v{s}"),
+    };
     let mut r = String::new();
     for l in provenance_lines(genome, provenance, input_names, output_names) {
         r.push_str(&format!("// {l}\n"));
     }
-    r.push_str(&format!(
-        "#[allow(clippy::all)]\npub fn {name}(input: &[f64; {}], output: &mut [f64; {}]) {{\n",
-        net.num_inputs(),
-        net.num_outputs()
-    ));
-    for (slot, sum, a) in nodes(&net, &var) {
+    let (ins, outs) = (net.num_inputs(), net.num_outputs());
+    if recurrent {
+        let n = net.nodes().len();
+        r.push_str(&format!(
+            "/// The network's state: every computed node's value of the previous call.\n\
+             #[allow(non_camel_case_types)]\n\
+             #[derive(Debug, Clone, PartialEq)]\n\
+             pub struct {name}_state {{\n    pub v: [f64; {n}],\n}}\n\n\
+             impl Default for {name}_state {{\n    fn default() -> Self {{\n        {name}_state {{ v: [0.0; {n}] }}\n    }}\n}}\n\n\
+             /// Call at the start of every episode.\n\
+             pub fn {name}_reset(state: &mut {name}_state) {{\n    state.v = [0.0; {n}];\n}}\n\n\
+             #[allow(clippy::all)]\npub fn {name}(state: &mut {name}_state, input: &[f64; {ins}], output: &mut [f64; {outs}]) {{\n"
+        ));
+    } else {
+        r.push_str(&format!(
+            "#[allow(clippy::all)]\npub fn {name}(input: &[f64; {ins}], output: &mut [f64; {outs}]) {{\n"
+        ));
+    }
+    for (slot, sum, a) in nodes(&net, &source) {
         r.push_str(&format!("    let v{slot}: f64 = {};\n", rust_activation(a, &sum)));
     }
+    if recurrent {
+        for n in net.nodes() {
+            r.push_str(&format!("    state.v[{}] = v{};\n", n.slot - ni, n.slot));
+        }
+    }
     for (i, s) in net.output_slots().iter().enumerate() {
-        r.push_str(&format!("    output[{i}] = {};\n", var(*s)));
+        r.push_str(&format!("    output[{i}] = v{s};\n"));
     }
     r.push_str("}\n");
     Ok(r)

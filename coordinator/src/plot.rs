@@ -275,11 +275,14 @@ pub fn network(genome: &neatwalk_shared::Genome, input_names: &[String], output_
     use neatwalk_shared::NodeKind;
     let ids: Vec<u32> = genome.nodes.iter().map(|n| n.id.0).collect();
     let index = |id: u32| ids.binary_search(&id).ok();
-    // Depth: longest path of genes from an input (the genome is acyclic).
+    // Recurrent genes (closing a cycle, self loops included) are the back edges of a
+    // depth-first walk in id order; the others form an acyclic graph that sets the columns.
+    let recurrent = recurrent_genes(genome);
+    // Depth: longest path of forward genes from an input.
     let mut depth = vec![0usize; ids.len()];
     for _ in 0..ids.len() {
         let mut changed = false;
-        for c in genome.connections.iter().filter(|c| c.enabled) {
+        for (_, c) in genome.connections.iter().enumerate().filter(|(k, c)| c.enabled && !recurrent[*k]) {
             if let (Some(a), Some(b)) = (index(c.input.0), index(c.output.0))
                 && depth[b] < depth[a] + 1
             {
@@ -327,11 +330,43 @@ pub fn network(genome: &neatwalk_shared::Genome, input_names: &[String], output_
     let mut svg = format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"sans-serif\" font-size=\"11\">\n<rect width=\"{w}\" height=\"{h}\" fill=\"white\"/>\n"
     );
-    for c in &genome.connections {
+    if recurrent.contains(&true) {
+        svg.push_str("<defs><marker id=\"back\" viewBox=\"0 0 10 10\" refX=\"9\" refY=\"5\" markerWidth=\"7\" markerHeight=\"7\" orient=\"auto-start-reverse\"><path d=\"M0,0 L10,5 L0,10 z\" fill=\"#7d3c98\"/></marker></defs>\n");
+    }
+    for (k, c) in genome.connections.iter().enumerate() {
         let (Some(a), Some(b)) = (index(c.input.0), index(c.output.0)) else { continue };
         let ((x1, y1), (x2, y2)) = (pos(a), pos(b));
         let colour = if c.weight >= 0.0 { "#c0392b" } else { "#2471a3" };
         let dash = if c.enabled { "" } else { " stroke-dasharray=\"4 3\" opacity=\"0.5\"" };
+        if recurrent[k] {
+            // A gene back to an earlier column (or a self loop) is an arrowed arc that
+            // leaves its node upwards and returns from above, so it cannot be read as a
+            // forward gene.
+            let width = 0.5 + 3.0 * c.weight.abs() / max_w;
+            let d = if a == b {
+                format!(
+                    "M{:.1},{:.1} C{:.1},{:.1} {:.1},{:.1} {:.1},{:.1}",
+                    x1 - 5.0,
+                    y1 - 5.0,
+                    x1 - 18.0,
+                    y1 - 34.0,
+                    x1 + 18.0,
+                    y1 - 34.0,
+                    x1 + 5.0,
+                    y1 - 5.0
+                )
+            } else {
+                let lift = 30.0 + 16.0 * column(a).abs_diff(column(b)) as f64;
+                let top = (y1.min(y2) - lift).max(2.0);
+                format!("M{x1:.1},{:.1} C{x1:.1},{top:.1} {x2:.1},{top:.1} {x2:.1},{:.1}", y1 - 7.0, y2 - 7.0)
+            };
+            let _ = writeln!(
+                svg,
+                "<path class=\"gene recurrent\" data-innovation=\"{}\" data-enabled=\"{}\" d=\"{d}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"{width:.2}\" marker-end=\"url(#back)\"{dash}/>",
+                c.innovation, c.enabled
+            );
+            continue;
+        }
         // A gene that skips columns is an arc, bent by its span (up for even innovations,
         // down for odd), so it never lies on top of the chain it skips; a gene between
         // neighbouring columns is straight.
@@ -389,8 +424,59 @@ pub fn network(genome: &neatwalk_shared::Genome, input_names: &[String], output_
         ly + 3.0,
         ly + 3.0
     );
+    if recurrent.contains(&true) {
+        let ly2 = ly - 16.0;
+        let _ = writeln!(
+            svg,
+            "<g class=\"legend\" font-size=\"10\"><path d=\"M10,{ly2} C10,{} 30,{} 30,{ly2}\" fill=\"none\" stroke=\"#555\" stroke-width=\"1.5\" marker-end=\"url(#back)\"/><text x=\"36\" y=\"{}\">recurrent gene (read one step later): an arrowed arc over the nodes</text></g>",
+            ly2 - 12.0,
+            ly2 - 12.0,
+            ly2 + 1.0,
+        );
+    }
     svg.push_str("</svg>\n");
     svg
+}
+
+/// Which genes are recurrent: those closing a cycle of enabled genes (self loops
+/// included), found as the back edges of a depth-first walk that starts from the nodes in
+/// id order and follows genes in innovation order. A feed-forward genome has none.
+fn recurrent_genes(genome: &neatwalk_shared::Genome) -> Vec<bool> {
+    let n = genome.nodes.len();
+    let index = |id: neatwalk_shared::NodeId| genome.node_index(id);
+    let mut outgoing: Vec<Vec<(usize, usize)>> = vec![Vec::new(); n];
+    for (k, c) in genome.connections.iter().enumerate().filter(|(_, c)| c.enabled) {
+        if let (Some(a), Some(b)) = (index(c.input), index(c.output)) {
+            outgoing[a].push((k, b));
+        }
+    }
+    let mut back = vec![false; genome.connections.len()];
+    // 0: unvisited, 1: on the stack, 2: done.
+    let mut state = vec![0u8; n];
+    for root in 0..n {
+        if state[root] != 0 {
+            continue;
+        }
+        state[root] = 1;
+        let mut stack = vec![(root, 0usize)];
+        while let Some(&mut (node, ref mut next)) = stack.last_mut() {
+            if let Some(&(k, to)) = outgoing[node].get(*next) {
+                *next += 1;
+                match state[to] {
+                    0 => {
+                        state[to] = 1;
+                        stack.push((to, 0));
+                    }
+                    1 => back[k] = true,
+                    _ => {}
+                }
+            } else {
+                state[node] = 2;
+                stack.pop();
+            }
+        }
+    }
+    back
 }
 
 /// Species sizes stacked over generations (one band per species id, in order of
@@ -463,6 +549,47 @@ mod tests {
         assert_eq!(svg.matches("class=\"node\"").count(), g.nodes.len());
         assert_eq!(svg.matches("class=\"gene\"").count(), g.connections.len());
         assert!(svg.contains(">hip_r angle</text>") && svg.contains(">ankle_l target</text>"));
+    }
+
+    #[test]
+    fn recurrent_genes_are_drawn_as_arrowed_arcs_and_do_not_move_the_columns() {
+        use neatwalk_shared::{ConnectionGene, NetworkKind, NodeId};
+        let ff = neatwalk_worker::bench::evolved_sized_genome(5, 1);
+        let names = neatwalk_shared::biped::input_names(false);
+        let outputs = neatwalk_shared::biped::output_names();
+        let mut g = ff.clone();
+        g.network = NetworkKind::Recurrent;
+        let next = g.connections.last().unwrap().innovation + 1;
+        // A self loop on hidden 21 and a gene from hidden 22 back to hidden 21.
+        for (k, (a, b)) in [(21, 21), (22, 21)].into_iter().enumerate() {
+            g.insert_connection(ConnectionGene {
+                innovation: next + k as u64,
+                input: NodeId(a),
+                output: NodeId(b),
+                weight: 0.5,
+                enabled: true,
+            });
+        }
+        // 22 -> 21 closes no cycle here (21 does not reach 22): only the self loop is recurrent.
+        let back = recurrent_genes(&g);
+        assert_eq!(back.iter().filter(|b| **b).count(), 1);
+        assert!(back[g.connection_index(next).unwrap()]);
+        // 21 -> 22 makes 22 -> 21 a cycle; the walk from 21 meets it as the back edge.
+        g.insert_connection(ConnectionGene {
+            innovation: next + 2,
+            input: NodeId(21),
+            output: NodeId(22),
+            weight: -0.5,
+            enabled: true,
+        });
+        let back = recurrent_genes(&g);
+        assert_eq!(back.iter().filter(|b| **b).count(), 2, "the self loop and one gene of the 2-cycle");
+        let svg = network(&g, &names, &outputs);
+        assert_eq!(svg.matches("class=\"gene recurrent\"").count(), 2);
+        assert_eq!(svg.matches("class=\"gene").count(), g.connections.len());
+        assert!(svg.contains("marker-end=\"url(#back)\"") && svg.contains("recurrent gene"), "legend and arrows");
+        assert!(recurrent_genes(&ff).iter().all(|b| !b), "a feed-forward genome has none");
+        assert!(!network(&ff, &names, &outputs).contains("recurrent"));
     }
 
     #[test]

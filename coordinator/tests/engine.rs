@@ -6,7 +6,7 @@ use neatwalk_coordinator::neat::config::{FitnessDirection, ReproductionScheme};
 use neatwalk_coordinator::neat::distance::distance;
 use neatwalk_coordinator::neat::{EngineError, NeatConfig, Population, Preset, TellError};
 use neatwalk_shared::xor::Xor;
-use neatwalk_shared::{Activation, Genome, seed::splitmix64};
+use neatwalk_shared::{Activation, Genome, Network, NetworkKind, seed::splitmix64};
 use proptest::prelude::*;
 use std::collections::BTreeMap;
 
@@ -112,6 +112,38 @@ proptest! {
     }
 
     #[test]
+    fn recurrent_offspring_are_valid_hold_cycles_and_cross_the_wire_unchanged(seed in any::<u64>(), reference in any::<bool>()) {
+        let preset = if reference { Preset::Reference } else { Preset::Canonical };
+        let mut config = busy_config(preset);
+        config.network = NetworkKind::Recurrent;
+        let mut p = Population::new(config, 3, 2, seed);
+        let mut cyclic = 0;
+        for _ in 0..10 {
+            tell_all(&mut p, noisy(seed));
+            p.advance().unwrap();
+            for m in p.members() {
+                // Crossover and every mutation keep a recurrent genome valid and recurrent.
+                prop_assert_eq!(m.genome.network, NetworkKind::Recurrent);
+                prop_assert_eq!(m.genome.validate(), Ok(()));
+                if (Genome { network: NetworkKind::FeedForward, ..m.genome.clone() }).validate().is_err() {
+                    cyclic += 1;
+                }
+                let json: Genome = serde_json::from_str(&serde_json::to_string(&m.genome).unwrap()).unwrap();
+                prop_assert_eq!(&json, &m.genome);
+                let wire = neatwalk_proto::genome_from_proto(&neatwalk_proto::genome_to_proto(&m.genome)).unwrap();
+                prop_assert_eq!(&wire, &m.genome);
+                let mut net = Network::compile(&m.genome).unwrap();
+                let mut out = [0.0; 2];
+                for step in 0..5 {
+                    net.activate(&[1.0, -0.5, step as f64], &mut out);
+                    prop_assert!(out.iter().all(|v| v.is_finite()));
+                }
+            }
+        }
+        prop_assert!(cyclic > 0, "structural mutation made no cycle or self loop in 10 generations");
+    }
+
+    #[test]
     fn serialisation_is_identity(seed in any::<u64>(), reference in any::<bool>()) {
         let preset = if reference { Preset::Reference } else { Preset::Canonical };
         let mut p = Population::new(busy_config(preset), 3, 2, seed);
@@ -174,6 +206,17 @@ fn a_short_xor_run_solves() {
     let outcome = neatwalk_coordinator::bench::run_once(&task, &NeatConfig::preset(Preset::Canonical), 1, 60_000);
     assert!(outcome.solved, "{outcome:?}");
     assert!(outcome.hidden_nodes >= 1, "XOR needs a hidden node: {outcome:?}");
+}
+
+#[test]
+fn a_short_recurrent_xor_run_solves() {
+    // XOR has no time: a recurrent network is reset and settled per case, so hidden nodes
+    // count (read once, every hidden value would still be the reset's zero).
+    let task = Xor { output_activation: Activation::SteepSigmoid };
+    let mut config = NeatConfig::preset(Preset::Canonical);
+    config.network = NetworkKind::Recurrent;
+    let outcome = neatwalk_coordinator::bench::run_once(&task, &config, 1, 60_000);
+    assert!(outcome.solved && outcome.hidden_nodes >= 1, "{outcome:?}");
 }
 
 #[test]

@@ -18,7 +18,7 @@ pub mod channel;
 /// The encoded descriptor set of the API, for tonic-reflection.
 pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("neatwalk_descriptor");
 
-use neatwalk_shared::{Activation, ConnectionGene, Genome, NodeGene, NodeId, NodeKind};
+use neatwalk_shared::{Activation, ConnectionGene, Genome, NetworkKind, NodeGene, NodeId, NodeKind};
 
 /// An engine genome as a message.
 pub fn genome_to_proto(g: &Genome) -> v1::Genome {
@@ -50,6 +50,10 @@ pub fn genome_to_proto(g: &Genome) -> v1::Genome {
                 enabled: c.enabled,
             })
             .collect(),
+        network: match g.network {
+            NetworkKind::FeedForward => v1::NetworkKind::FeedForward,
+            NetworkKind::Recurrent => v1::NetworkKind::Recurrent,
+        } as i32,
     }
 }
 
@@ -81,7 +85,12 @@ pub fn genome_from_proto(g: &v1::Genome) -> Result<Genome, String> {
             enabled: c.enabled,
         })
         .collect();
-    let genome = Genome { num_inputs: g.num_inputs, num_outputs: g.num_outputs, nodes, connections };
+    let network = match v1::NetworkKind::try_from(g.network) {
+        Ok(v1::NetworkKind::FeedForward) => NetworkKind::FeedForward,
+        Ok(v1::NetworkKind::Recurrent) => NetworkKind::Recurrent,
+        Err(_) => return Err(format!("network: unknown network kind {}", g.network)),
+    };
+    let genome = Genome { num_inputs: g.num_inputs, num_outputs: g.num_outputs, nodes, connections, network };
     genome.validate().map_err(|e| e.to_string())?;
     Ok(genome)
 }

@@ -116,6 +116,7 @@ impl DoublePole {
         let mut out = [0.0];
         let mut recent = [0.0f64; 100];
         let mut steps = 0;
+        network.reset();
         while steps < max_steps {
             poles.observe(self.velocities, input);
             network.activate(input, &mut out);

@@ -3,8 +3,10 @@
 //! A genome lists its node genes sorted by id and its connection genes sorted by
 //! innovation number. Node ids `0..num_inputs` are the inputs, the next `num_outputs`
 //! ids the outputs, anything above is hidden. The invariants checked by
-//! [`Genome::validate`] are the ones every operator must keep: no dangling reference,
-//! no duplicate (parallel) gene, no self loop, and an acyclic graph of enabled genes.
+//! [`Genome::validate`] are the ones every operator must keep: no dangling reference and
+//! no duplicate (parallel) gene; a feed-forward genome also has no self loop and an
+//! acyclic graph of enabled genes, while a recurrent one ([`NetworkKind::Recurrent`]) may
+//! hold both.
 //! Workers call `validate` on every genome they receive, so a corrupt genome is a
 //! clear error instead of a hung or wrong evaluation.
 
@@ -34,6 +36,32 @@ pub enum NodeKind {
     Hidden,
 }
 
+/// How a genome's network is evaluated (see `phenotype` for the exact arithmetic).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NetworkKind {
+    /// Acyclic: every node is computed once per activation, after all of its sources.
+    #[default]
+    FeedForward,
+    /// Cycles and self loops allowed: every node is computed once per activation from the
+    /// previous activation's values; the state lives in the network until it is reset.
+    Recurrent,
+}
+
+impl NetworkKind {
+    /// The name used in configs and files (`feed_forward`, `recurrent`).
+    pub fn name(self) -> &'static str {
+        match self {
+            NetworkKind::FeedForward => "feed_forward",
+            NetworkKind::Recurrent => "recurrent",
+        }
+    }
+
+    fn is_feed_forward(&self) -> bool {
+        *self == NetworkKind::FeedForward
+    }
+}
+
 /// A node gene. Inputs ignore `bias` and `activation`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NodeGene {
@@ -54,7 +82,7 @@ pub struct ConnectionGene {
     pub enabled: bool,
 }
 
-/// A genome: the genotype of one feed-forward network.
+/// A genome: the genotype of one network.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Genome {
     pub num_inputs: u32,
@@ -63,6 +91,10 @@ pub struct Genome {
     pub nodes: Vec<NodeGene>,
     /// Sorted by innovation, strictly.
     pub connections: Vec<ConnectionGene>,
+    /// Which invariants hold and how the network is evaluated. Absent in files of
+    /// feed-forward genomes, so those read and write exactly as before recurrent networks.
+    #[serde(default, skip_serializing_if = "NetworkKind::is_feed_forward")]
+    pub network: NetworkKind,
 }
 
 /// Why a genome is not well formed.
@@ -74,7 +106,7 @@ pub enum GenomeError {
     BadNode { index: usize, problem: String },
     #[error("connections[{index}] (innovation {innovation}): {problem}")]
     BadConnection { index: usize, innovation: u64, problem: String },
-    #[error("enabled connections form a cycle through node {0}")]
+    #[error("enabled connections form a cycle through node {0} (allowed only in a recurrent genome)")]
     Cycle(NodeId),
 }
 
@@ -93,7 +125,7 @@ impl Genome {
                 activation: output_activation,
             });
         }
-        Genome { num_inputs, num_outputs, nodes, connections: Vec::new() }
+        Genome { num_inputs, num_outputs, nodes, connections: Vec::new(), network: NetworkKind::FeedForward }
     }
 
     /// Ids of the output nodes.
@@ -152,6 +184,12 @@ impl Genome {
             }
         }
         false
+    }
+
+    /// Whether enabling a gene `from -> to` would break this genome's invariants by closing
+    /// a cycle: never for a recurrent genome, [`Genome::creates_cycle`] for a feed-forward one.
+    pub fn forbids_cycle(&self, from: NodeId, to: NodeId) -> bool {
+        self.network == NetworkKind::FeedForward && self.creates_cycle(from, to)
     }
 
     /// Inserts a connection gene, keeping innovation order. The caller guarantees the
@@ -226,8 +264,8 @@ impl Genome {
             if to.kind == NodeKind::Input {
                 return bad(format!("ends at input node {}", c.output));
             }
-            if c.input == c.output {
-                return bad(format!("self loop on node {}", c.input));
+            if c.input == c.output && self.network == NetworkKind::FeedForward {
+                return bad(format!("self loop on node {} (allowed only in a recurrent genome)", c.input));
             }
             if !c.weight.is_finite() {
                 return bad(format!("non-finite weight {}", c.weight));
@@ -246,7 +284,9 @@ impl Genome {
                 });
             }
         }
-        if let Some(node) = self.find_cycle() {
+        if self.network == NetworkKind::FeedForward
+            && let Some(node) = self.find_cycle()
+        {
             return Err(GenomeError::Cycle(node));
         }
         Ok(())
@@ -351,6 +391,30 @@ mod tests {
         let last = g.connections.len() - 1;
         g.connections[last].enabled = false;
         assert_eq!(g.validate(), Ok(()));
+    }
+
+    #[test]
+    fn a_recurrent_genome_may_hold_cycles_and_self_loops() {
+        let mut g = with_hidden();
+        g.insert_node(NodeGene { id: NodeId(4), kind: NodeKind::Hidden, bias: 0.0, activation: Activation::Tanh });
+        // A self loop on 3 and a cycle 3 -> 4 -> 3.
+        g.insert_connection(conn(3, 3, 3));
+        g.insert_connection(conn(4, 3, 4));
+        g.insert_connection(conn(5, 4, 3));
+        assert!(g.validate().unwrap_err().to_string().contains("self loop"));
+        assert!(g.forbids_cycle(NodeId(3), NodeId(3)) && g.forbids_cycle(NodeId(4), NodeId(3)));
+        g.network = NetworkKind::Recurrent;
+        assert_eq!(g.validate(), Ok(()));
+        assert!(!g.forbids_cycle(NodeId(3), NodeId(3)) && !g.forbids_cycle(NodeId(4), NodeId(3)));
+        let mut bad = g.clone();
+        bad.insert_connection(conn(6, 2, 3));
+        assert!(bad.validate().unwrap_err().to_string().contains("starts at output"), "outputs stay sinks");
+        // The kind is written only when it is not the default.
+        let json = serde_json::to_string(&g).unwrap();
+        assert!(json.contains(r#""network":"recurrent""#), "{json}");
+        assert_eq!(serde_json::from_str::<Genome>(&json).unwrap(), g);
+        let ff = serde_json::to_string(&with_hidden()).unwrap();
+        assert!(!ff.contains("network"), "{ff}");
     }
 
     #[test]

@@ -6,9 +6,9 @@
 //! | module | concept |
 //! |---|---|
 //! | [`activation`] | node activation functions (`2*tanh`, steepened sigmoid, ...) |
-//! | [`genome`] | node and connection genes, structural invariants (acyclic, no dangling ids) |
+//! | [`genome`] | node and connection genes, the network kind, structural invariants (no dangling ids; acyclic unless recurrent) |
 //! | [`innovation`] | the per-experiment registry giving one innovation number / node id per structural change |
-//! | [`phenotype`] | a genome compiled once into a flat, allocation-free feed-forward evaluator |
+//! | [`phenotype`] | a genome compiled once into a flat, allocation-free evaluator (feed-forward or recurrent) |
 //! | [`seed`] | portable seed derivation: (experiment seed, generation, genome id) -> episode seed |
 //! | [`task`] | the task trait every evaluator implements, and its result type |
 //! | [`xor`], [`double_pole`] | the NEAT validation tasks of the 2002 paper |
@@ -25,7 +25,7 @@ pub mod task;
 pub mod xor;
 
 pub use activation::Activation;
-pub use genome::{ConnectionGene, Genome, GenomeError, NodeGene, NodeId, NodeKind};
+pub use genome::{ConnectionGene, Genome, GenomeError, NetworkKind, NodeGene, NodeId, NodeKind};
 pub use innovation::InnovationRegistry;
 pub use phenotype::Network;
 pub use task::{Evaluation, Task};

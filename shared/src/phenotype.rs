@@ -1,13 +1,25 @@
-//! A genome compiled once into a flat feed-forward evaluator.
+//! A genome compiled once into a flat evaluator, feed-forward or recurrent.
 //!
 //! Compilation validates the genome, drops nodes that cannot influence an output, orders
-//! the rest topologically (a depth-first post-order from the outputs, so the order is a
-//! function of the genome alone) and lays
-//! out every node's incoming weights contiguously. [`Network::activate`] then walks two
-//! flat arrays and never allocates: the biped calls it at every control step.
+//! the rest by a depth-first post-order from the outputs (a function of the genome alone;
+//! for a feed-forward genome a topological order) and lays out every node's incoming
+//! weights contiguously. [`Network::activate`] then walks two flat arrays and never
+//! allocates: the biped calls it at every control step.
+//!
+//! The two kinds differ only in which values a node reads:
+//! - feed-forward: node `k` reads the values computed earlier in the same activation
+//!   (its sources come first in the order), so one activation maps inputs to outputs;
+//! - recurrent (as neat-python's `RecurrentNetwork`): every computed node reads the inputs
+//!   of this activation and the other nodes' values of the *previous* activation, then all
+//!   are replaced at once. A path through `h` hidden nodes takes `h + 1` activations; the
+//!   values are the network's state, zero after [`Network::reset`], which every task calls
+//!   at the start of an episode. Node order therefore does not change a recurrent result.
+//!
+//! In both, a node's sum starts at its bias and adds `weight * value` gene by gene in
+//! innovation order, so a result is bit-identical wherever it is computed.
 
 use crate::activation::Activation;
-use crate::genome::{Genome, GenomeError};
+use crate::genome::{Genome, GenomeError, NetworkKind};
 
 /// One computed node: `value[slot] = activation(bias + sum(weights[e] * value[sources[e]]))`
 /// over `e` in `first_edge .. first_edge + edge_count`.
@@ -26,12 +38,16 @@ pub struct CompiledNode {
 /// An allocation-free evaluator for one genome.
 #[derive(Debug, Clone)]
 pub struct Network {
+    kind: NetworkKind,
     num_inputs: usize,
     nodes: Vec<CompiledNode>,
     sources: Vec<u32>,
     weights: Vec<f64>,
     output_slots: Vec<u32>,
     values: Vec<f64>,
+    /// Recurrent only: this activation's node values, copied into `values` once all are
+    /// computed.
+    next: Vec<f64>,
 }
 
 impl Network {
@@ -44,7 +60,8 @@ impl Network {
 
         // Depth-first from each output along incoming genes: the post-order lists every
         // node that can influence an output after all of its sources, and nothing else.
-        // The genome is acyclic (validated), so no node is met while on the stack.
+        // Marking a node when it is pushed keeps a cycle of a recurrent genome from being
+        // walked twice; in a feed-forward genome no node is met while on the stack.
         let mut slot_of = vec![u32::MAX; n];
         for (i, slot) in slot_of.iter_mut().enumerate().take(num_inputs) {
             *slot = i as u32;
@@ -95,7 +112,28 @@ impl Network {
             });
         }
         let output_slots = (num_inputs..num_inputs + genome.num_outputs as usize).map(|o| slot_of[o]).collect();
-        Ok(Network { num_inputs, values: vec![0.0; num_inputs + order.len()], nodes, sources, weights, output_slots })
+        let next = if genome.network == NetworkKind::Recurrent { vec![0.0; order.len()] } else { Vec::new() };
+        Ok(Network {
+            kind: genome.network,
+            num_inputs,
+            values: vec![0.0; num_inputs + order.len()],
+            nodes,
+            sources,
+            weights,
+            output_slots,
+            next,
+        })
+    }
+
+    /// Which kind of network this is.
+    pub fn kind(&self) -> NetworkKind {
+        self.kind
+    }
+
+    /// Forgets the state of a recurrent network (every value back to 0); tasks call it at
+    /// the start of each episode. A feed-forward network has no state: a no-op in effect.
+    pub fn reset(&mut self) {
+        self.values.fill(0.0);
     }
 
     /// Number of inputs the network reads.
@@ -140,19 +178,53 @@ impl Network {
         assert_eq!(inputs.len(), self.num_inputs, "network input count");
         assert_eq!(outputs.len(), self.output_slots.len(), "network output count");
         self.values[..self.num_inputs].copy_from_slice(inputs);
-        for node in &self.nodes {
-            let start = node.first_edge as usize;
-            let end = start + node.edge_count as usize;
-            let mut sum = node.bias;
-            for (&s, &w) in self.sources[start..end].iter().zip(&self.weights[start..end]) {
-                sum += w * self.values[s as usize];
+        match self.kind {
+            NetworkKind::FeedForward => {
+                for node in &self.nodes {
+                    let sum = node_sum(node, &self.sources, &self.weights, &self.values);
+                    self.values[node.slot as usize] = node.activation.apply(sum);
+                }
             }
-            self.values[node.slot as usize] = node.activation.apply(sum);
+            NetworkKind::Recurrent => {
+                for (node, next) in self.nodes.iter().zip(&mut self.next) {
+                    *next = node.activation.apply(node_sum(node, &self.sources, &self.weights, &self.values));
+                }
+                // Slots of computed nodes follow the inputs in node order.
+                self.values[self.num_inputs..].copy_from_slice(&self.next);
+            }
         }
         for (out, &slot) in outputs.iter_mut().zip(&self.output_slots) {
             *out = self.values[slot as usize];
         }
     }
+
+    /// The outputs for a static input (a task with no time, such as XOR): a feed-forward
+    /// network is activated once; a recurrent one is reset and activated once per computed
+    /// node, enough for a signal to cross every acyclic path, so on an acyclic genome both
+    /// kinds give the same outputs.
+    pub fn activate_static(&mut self, inputs: &[f64], outputs: &mut [f64]) {
+        match self.kind {
+            NetworkKind::FeedForward => self.activate(inputs, outputs),
+            NetworkKind::Recurrent => {
+                self.reset();
+                for _ in 0..self.nodes.len().max(1) {
+                    self.activate(inputs, outputs);
+                }
+            }
+        }
+    }
+}
+
+/// `bias + sum(weight * value)` over a node's genes, in gene order.
+#[inline]
+fn node_sum(node: &CompiledNode, sources: &[u32], weights: &[f64], values: &[f64]) -> f64 {
+    let start = node.first_edge as usize;
+    let end = start + node.edge_count as usize;
+    let mut sum = node.bias;
+    for (&s, &w) in sources[start..end].iter().zip(&weights[start..end]) {
+        sum += w * values[s as usize];
+    }
+    sum
 }
 
 #[cfg(test)]
@@ -204,6 +276,50 @@ mod tests {
         let mut out = [9.0];
         net.activate(&[1.0, 1.0], &mut out);
         assert_eq!(out[0], 0.0, "the reference: a node with no input is 0");
+    }
+
+    #[test]
+    fn a_recurrent_network_reads_the_previous_activation() {
+        // in0 -> hidden 2 -> out 1, and a self loop on hidden 2 (weight 0.5).
+        let mut g = Genome::empty(1, 1, Activation::Identity);
+        g.network = NetworkKind::Recurrent;
+        g.insert_node(NodeGene { id: NodeId(2), kind: NodeKind::Hidden, bias: 0.0, activation: Activation::Identity });
+        g.insert_connection(conn(0, 0, 2, 1.0));
+        g.insert_connection(conn(1, 2, 1, 2.0));
+        g.insert_connection(conn(2, 2, 2, 0.5));
+        let mut net = Network::compile(&g).unwrap();
+        let mut out = [0.0];
+        let mut seen = Vec::new();
+        for _ in 0..4 {
+            net.activate(&[1.0], &mut out);
+            seen.push(out[0]);
+        }
+        // h: 1, 1.5, 1.75, ...; out reads the previous h: 0, 2, 3, 3.5.
+        assert_eq!(seen, [0.0, 2.0, 3.0, 3.5]);
+        net.reset();
+        net.activate(&[1.0], &mut out);
+        assert_eq!(out[0], 0.0, "reset forgets the state");
+    }
+
+    #[test]
+    fn a_static_activation_of_an_acyclic_recurrent_genome_equals_the_feed_forward_one() {
+        let mut g = Genome::empty(2, 1, Activation::Sigmoid);
+        for id in [3, 4] {
+            g.insert_node(NodeGene { id: NodeId(id), kind: NodeKind::Hidden, bias: 0.1, activation: Activation::Tanh });
+        }
+        for (i, (a, b, w)) in [(0, 3, 1.5), (1, 3, -0.7), (3, 4, 2.0), (4, 2, 1.1), (1, 2, 0.3)].into_iter().enumerate()
+        {
+            g.insert_connection(conn(i as u64, a, b, w));
+        }
+        let mut ff = Network::compile(&g).unwrap();
+        g.network = NetworkKind::Recurrent;
+        let mut rec = Network::compile(&g).unwrap();
+        for inputs in [[0.0, 1.0], [1.0, 1.0], [-2.0, 0.5]] {
+            let (mut a, mut b) = ([0.0], [0.0]);
+            ff.activate_static(&inputs, &mut a);
+            rec.activate_static(&inputs, &mut b);
+            assert_eq!(a, b);
+        }
     }
 
     #[test]

@@ -43,7 +43,9 @@ pub trait Task: Send + Sync {
     /// One name per network output, in order.
     fn output_names(&self) -> Vec<String>;
 
-    /// Evaluates a network. Everything random in the episode comes from `seed`.
+    /// Evaluates a network. Everything random in the episode comes from `seed`; a
+    /// recurrent network is reset at the start of every episode (see `phenotype`), so an
+    /// evaluation never depends on what the network saw before.
     fn evaluate(&self, network: &mut Network, seed: u64) -> Evaluation;
 
     /// A stricter check run on a generation's champion when it claims to be solved

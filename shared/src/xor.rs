@@ -37,7 +37,7 @@ impl Task for Xor {
         let mut solved = true;
         let mut out = [0.0];
         for (inputs, target) in CASES {
-            network.activate(&inputs, &mut out);
+            network.activate_static(&inputs, &mut out);
             // A NaN is the worst answer, never a NaN fitness.
             let o = if out[0].is_finite() { self.output_activation.to_unit(out[0]) } else { 1.0 - target };
             error += (o - target).abs();

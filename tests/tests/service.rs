@@ -60,6 +60,17 @@ fn one_two_and_four_workers_give_the_same_run() {
 }
 
 #[test]
+fn a_recurrent_run_is_the_same_on_one_and_three_workers() {
+    let recurrent = XOR.replace("preset = \"canonical\"\n", "preset = \"canonical\"\nnetwork = \"recurrent\"\n");
+    let one = clean_run("r1", &recurrent, 1);
+    // Every best genome crossed the wire as recurrent and came back as one.
+    let bests: Vec<&str> = one.lines().filter(|l| l.contains("\"connections\"")).collect();
+    assert!(bests.len() >= 15 && bests.iter().all(|l| l.contains("\"network\":\"recurrent\"")), "{one}");
+    assert_eq!(clean_run("r3", &recurrent, 3), one);
+    assert_ne!(clean_run("f1", XOR, 1), one, "the network kind changes the run");
+}
+
+#[test]
 fn a_killed_worker_does_not_change_the_run() {
     let reference = clean_run("kill-ref", STAND, 1);
     let (c, id, report) = run_killing_a_worker("kill-worker", STAND, 2);

@@ -68,7 +68,9 @@ pub struct NetworkController<'a> {
 
 impl<'a> NetworkController<'a> {
     /// Panics if the network does not have 6 outputs (tasks build networks of their shape).
+    /// A controller drives one episode, so a recurrent network starts it from rest.
     pub fn new(network: &'a mut Network, config: &BipedConfig) -> NetworkController<'a> {
+        network.reset();
         let activations = std::array::from_fn(|i| network.output_activation(i));
         NetworkController { network, activations, mapping: config.target_mapping, scale: config.output_scale }
     }

@@ -75,6 +75,6 @@ fn main() -> anyhow::Result<()> {
             o.seed, o.solved, o.evaluations, o.generations, o.hidden_nodes, o.enabled_connections, o.wall_ms
         );
     }
-    println!("{}", bench::summary(&args.task, preset, &outcomes));
+    println!("{}", bench::summary(&args.task, &config, &outcomes));
     Ok(())
 }

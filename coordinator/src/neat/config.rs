@@ -5,7 +5,7 @@
 //! override any other field. Parsing is strict: an unknown key, a value of the wrong
 //! type or a value out of range is an error that names the key and the allowed range.
 
-use neatwalk_shared::Activation;
+use neatwalk_shared::{Activation, NetworkKind};
 use serde::{Deserialize, Serialize};
 
 /// Where the defaults come from.
@@ -94,6 +94,9 @@ pub struct NeatConfig {
     pub hidden_activation: Activation,
     /// Activation of output nodes.
     pub output_activation: Activation,
+    /// `feed_forward` (acyclic genomes) or `recurrent` (cycles and self loops allowed,
+    /// state kept across a task's steps; see `neatwalk_shared::phenotype`).
+    pub network: NetworkKind,
 
     // ---- mutation
     /// Which mutation scheme applies.
@@ -229,6 +232,7 @@ impl NeatConfig {
                 weight_max: 1.0e6,
                 hidden_activation: Activation::TwoTanh,
                 output_activation: Activation::TwoTanh,
+                network: NetworkKind::FeedForward,
                 mutation_scheme: MutationScheme::Reference,
                 max_mutations: 5,
                 op_add_connection: 1.0,
@@ -281,6 +285,7 @@ impl NeatConfig {
                 weight_max: 8.0,
                 hidden_activation: Activation::SteepSigmoid,
                 output_activation: Activation::SteepSigmoid,
+                network: NetworkKind::FeedForward,
                 mutation_scheme: MutationScheme::Canonical,
                 max_mutations: 1,
                 op_add_connection: 1.0,

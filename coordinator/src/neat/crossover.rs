@@ -5,7 +5,8 @@
 //! weight from either parent with p = 0.5. A gene disabled in either parent is disabled in
 //! the child with `disable_inherit_prob`. Because the child's genes are exactly the
 //! dominant's, the only way to get a cycle is to enable a gene the dominant had disabled;
-//! such genes are enabled one at a time and only when that keeps the graph acyclic.
+//! such genes are enabled one at a time and, in a feed-forward genome, only when that keeps
+//! the graph acyclic. The child has the dominant's network kind.
 
 use super::config::NeatConfig;
 use neatwalk_shared::Genome;
@@ -36,7 +37,7 @@ pub fn crossover(dominant: &Genome, recessive: &Genome, config: &NeatConfig, rng
     }
     for i in newly_enabled {
         let (from, to) = (child.connections[i].input, child.connections[i].output);
-        if !child.creates_cycle(from, to) {
+        if !child.forbids_cycle(from, to) {
             child.connections[i].enabled = true;
         }
     }

@@ -1,13 +1,14 @@
 //! Mutation operators: the reference's five and canonical NEAT's.
 //!
 //! Every operator keeps the genome's invariants (see `Genome::validate`): "add
-//! connection" refuses existing pairs and cycles, enabling a gene is refused if it would
-//! close a cycle, splitting a connection takes its node id from the innovation registry.
+//! connection" refuses existing pairs and, in a feed-forward genome, self loops, reverse
+//! pairs and cycles; enabling a gene is refused if it would close a cycle of a feed-forward
+//! genome (a recurrent genome takes any of these), splitting a connection takes its node id from the innovation registry.
 //! An operator that finds nothing to do (no hidden node to remove, no free pair) leaves
 //! the genome unchanged.
 
 use super::config::{MutationScheme, NeatConfig, SplitWeights};
-use neatwalk_shared::{ConnectionGene, Genome, InnovationRegistry, NodeGene, NodeKind};
+use neatwalk_shared::{ConnectionGene, Genome, InnovationRegistry, NetworkKind, NodeGene, NodeKind};
 use rand::Rng;
 
 /// A draw from `U(-range, range)`; 0 if `range` is 0.
@@ -92,7 +93,8 @@ impl<R: Rng> Mutator<'_, R> {
     }
 
     /// Adds an enabled gene between two unconnected nodes (source: input or hidden;
-    /// target: hidden or output). A disabled gene for the drawn pair is re-enabled instead
+    /// target: hidden or output; the same hidden node, a self loop, only if recurrent).
+    /// A disabled gene for the drawn pair is re-enabled instead
     /// (not a new innovation). Returns whether the genome changed.
     pub fn add_connection(&mut self, genome: &mut Genome) -> bool {
         let sources: Vec<usize> =
@@ -105,17 +107,18 @@ impl<R: Rng> Mutator<'_, R> {
         for _ in 0..self.config.add_connection_attempts {
             let from = genome.nodes[sources[self.rng.random_range(0..sources.len())]].id;
             let to = genome.nodes[targets[self.rng.random_range(0..targets.len())]].id;
-            if from == to {
+            let feed_forward = genome.network == NetworkKind::FeedForward;
+            if from == to && feed_forward {
                 continue;
             }
             if let Some(existing) = genome.connections.iter().position(|c| c.input == from && c.output == to) {
-                if genome.connections[existing].enabled || genome.creates_cycle(from, to) {
+                if genome.connections[existing].enabled || genome.forbids_cycle(from, to) {
                     continue;
                 }
                 genome.connections[existing].enabled = true;
                 return true;
             }
-            if genome.has_connection(to, from) || genome.creates_cycle(from, to) {
+            if feed_forward && (genome.has_connection(to, from) || genome.creates_cycle(from, to)) {
                 continue;
             }
             let innovation = self.registry.connection(from, to);
@@ -176,7 +179,8 @@ impl<R: Rng> Mutator<'_, R> {
         genome.remove_hidden_node(id)
     }
 
-    /// Flips a random gene's enabled flag; enabling is refused if it would close a cycle.
+    /// Flips a random gene's enabled flag; enabling is refused if it would close a cycle of
+    /// a feed-forward genome.
     pub fn toggle(&mut self, genome: &mut Genome) -> bool {
         if genome.connections.is_empty() {
             return false;
@@ -186,7 +190,7 @@ impl<R: Rng> Mutator<'_, R> {
             let c = &genome.connections[i];
             (c.input, c.output, c.enabled)
         };
-        if !enabled && genome.creates_cycle(from, to) {
+        if !enabled && genome.forbids_cycle(from, to) {
             return false;
         }
         genome.connections[i].enabled = !enabled;

@@ -122,7 +122,12 @@ impl Population {
     /// A run seeded from a saved population (the report's "same reference population"
     /// study): the genomes are validated, their innovations absorbed into the registry so
     /// numbering continues, and they form generation 0.
-    pub fn from_genomes(config: NeatConfig, genomes: Vec<Genome>, seed: u64) -> Result<Population, EngineError> {
+    /// Every genome takes the config's network kind (a feed-forward genome is a valid
+    /// recurrent one; a cyclic genome in a feed-forward experiment is refused).
+    pub fn from_genomes(config: NeatConfig, mut genomes: Vec<Genome>, seed: u64) -> Result<Population, EngineError> {
+        for g in &mut genomes {
+            g.network = config.network;
+        }
         let first = genomes.first().ok_or_else(|| EngineError::BadSeedPopulation("no genome".into()))?;
         let (ni, no) = (first.num_inputs, first.num_outputs);
         let mut registry = InnovationRegistry::new(ni, no);
@@ -163,6 +168,7 @@ impl Population {
         let mut genomes = Vec::with_capacity(self.config.population_size);
         for _ in 0..self.config.population_size {
             let mut g = Genome::empty(num_inputs, num_outputs, self.config.output_activation);
+            g.network = self.config.network;
             for o in g.output_ids() {
                 for i in 0..num_inputs {
                     let input = neatwalk_shared::NodeId(i);
