@@ -331,7 +331,7 @@ pub fn network(genome: &neatwalk_shared::Genome, input_names: &[String], output_
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"sans-serif\" font-size=\"11\">\n<rect width=\"{w}\" height=\"{h}\" fill=\"white\"/>\n"
     );
     if recurrent.contains(&true) {
-        svg.push_str("<defs><marker id=\"back\" viewBox=\"0 0 10 10\" refX=\"9\" refY=\"5\" markerWidth=\"7\" markerHeight=\"7\" orient=\"auto-start-reverse\"><path d=\"M0,0 L10,5 L0,10 z\" fill=\"#7d3c98\"/></marker></defs>\n");
+        svg.push_str("<defs><marker id=\"back\" viewBox=\"0 0 10 10\" refX=\"9\" refY=\"5\" markerUnits=\"userSpaceOnUse\" markerWidth=\"9\" markerHeight=\"9\" orient=\"auto-start-reverse\"><path d=\"M0,0 L10,5 L0,10 z\" fill=\"#7d3c98\"/></marker></defs>\n");
     }
     for (k, c) in genome.connections.iter().enumerate() {
         let (Some(a), Some(b)) = (index(c.input.0), index(c.output.0)) else { continue };
@@ -344,21 +344,28 @@ pub fn network(genome: &neatwalk_shared::Genome, input_names: &[String], output_
             // forward gene.
             let width = 0.5 + 3.0 * c.weight.abs() / max_w;
             let d = if a == b {
+                // Up and to the left, clear of the id printed above the node.
                 format!(
-                    "M{:.1},{:.1} C{:.1},{:.1} {:.1},{:.1} {:.1},{:.1}",
-                    x1 - 5.0,
-                    y1 - 5.0,
-                    x1 - 18.0,
-                    y1 - 34.0,
-                    x1 + 18.0,
-                    y1 - 34.0,
-                    x1 + 5.0,
-                    y1 - 5.0
+                    "M{:.1},{y1:.1} C{:.1},{:.1} {:.1},{:.1} {:.1},{:.1}",
+                    x1 - 7.0,
+                    x1 - 36.0,
+                    y1 - 6.0,
+                    x1 - 26.0,
+                    y1 - 32.0,
+                    x1 - 4.0,
+                    y1 - 6.0
                 )
             } else {
                 let lift = 30.0 + 16.0 * column(a).abs_diff(column(b)) as f64;
                 let top = (y1.min(y2) - lift).max(2.0);
-                format!("M{x1:.1},{:.1} C{x1:.1},{top:.1} {x2:.1},{top:.1} {x2:.1},{:.1}", y1 - 7.0, y2 - 7.0)
+                // It lands to the right of the target's id.
+                format!(
+                    "M{x1:.1},{:.1} C{x1:.1},{top:.1} {:.1},{top:.1} {:.1},{:.1}",
+                    y1 - 7.0,
+                    x2 + 8.0,
+                    x2 + 5.0,
+                    y2 - 5.0
+                )
             };
             let _ = writeln!(
                 svg,
