@@ -3,7 +3,8 @@
 //! Every operator keeps the genome's invariants (see `Genome::validate`): "add
 //! connection" refuses existing pairs and, in a feed-forward genome, self loops, reverse
 //! pairs and cycles; enabling a gene is refused if it would close a cycle of a feed-forward
-//! genome (a recurrent genome takes any of these), splitting a connection takes its node id from the innovation registry.
+//! genome (a recurrent genome takes any of these); splitting a connection takes its node
+//! id from the innovation registry.
 //! An operator that finds nothing to do (no hidden node to remove, no free pair) leaves
 //! the genome unchanged.
 
