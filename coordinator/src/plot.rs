@@ -282,7 +282,7 @@ pub fn network(genome: &neatwalk_shared::Genome, input_names: &[String], output_
     let mut depth = vec![0usize; ids.len()];
     for _ in 0..ids.len() {
         let mut changed = false;
-        for (_, c) in genome.connections.iter().enumerate().filter(|(k, c)| c.enabled && !recurrent[*k]) {
+        for (c, _) in genome.connections.iter().zip(&recurrent).filter(|(c, back)| c.enabled && !**back) {
             if let (Some(a), Some(b)) = (index(c.input.0), index(c.output.0))
                 && depth[b] < depth[a] + 1
             {
