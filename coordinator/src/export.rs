@@ -43,6 +43,17 @@ fn lit(v: f64) -> String {
     if s.contains('.') || s.contains('e') || s.contains("inf") || s.contains("NaN") { s } else { format!("{s}.0") }
 }
 
+/// How value slot `s` is read in an export: `inputs[i]` for an input, `state[k]` for a
+/// recurrent network's node (the previous call's value), else the local `v<slot>`.
+fn source_name(net: &Network, s: u32, inputs: &str, state: &str) -> String {
+    let ni = net.num_inputs() as u32;
+    match s {
+        s if s < ni => format!("{inputs}[{s}]"),
+        s if net.kind() == NetworkKind::Recurrent => format!("{state}[{}]", s - ni),
+        s => format!("v{s}"),
+    }
+}
+
 /// One line per computed node: `(slot, sum expression, activation)`.
 fn nodes(net: &Network, var: &dyn Fn(u32) -> String) -> Vec<(u32, String, Activation)> {
     net.nodes()
@@ -96,11 +107,7 @@ pub fn to_c(
     let net = Network::compile(genome).map_err(|e| e.to_string())?;
     let ni = net.num_inputs() as u32;
     let recurrent = net.kind() == NetworkKind::Recurrent;
-    let source = |s: u32| match s {
-        s if s < ni => format!("in[{s}]"),
-        s if recurrent => format!("state->v[{}]", s - ni),
-        s => format!("v{s}"),
-    };
+    let source = |s: u32| source_name(&net, s, "in", "state->v");
     let mut c = String::from("/*\n");
     for l in provenance_lines(genome, provenance, input_names, output_names) {
         c.push_str(&format!(" * {}\n", l.replace("*/", "* /")));
@@ -147,11 +154,7 @@ pub fn to_rust(
     let net = Network::compile(genome).map_err(|e| e.to_string())?;
     let ni = net.num_inputs() as u32;
     let recurrent = net.kind() == NetworkKind::Recurrent;
-    let source = |s: u32| match s {
-        s if s < ni => format!("input[{s}]"),
-        s if recurrent => format!("state.v[{}]", s - ni),
-        s => format!("v{s}"),
-    };
+    let source = |s: u32| source_name(&net, s, "input", "state.v");
     let mut r = String::new();
     for l in provenance_lines(genome, provenance, input_names, output_names) {
         r.push_str(&format!("// {l}\n"));
