@@ -5,14 +5,16 @@
 //! the core's effects before letting go: messages onto worker streams (unbounded
 //! channels), store writes onto the [`StoreWriter`]'s queue, events onto the watchers'
 //! broadcast channels. None of these blocks, so the lock is held for microseconds; the
-//! disk is written on the store's own thread. Parsing an experiment and building its
-//! first population run on blocking threads before the lock is taken.
+//! disk is written on the store's own thread. The engine's work is done without the lock,
+//! on blocking threads: parsing an experiment, building (or, at start-up, restoring) its
+//! population, and closing each generation (an [`Advance`] effect, whose outcome comes
+//! back as an event).
 //!
 //! Proto messages exist only here: the core speaks its own types.
 
 use crate::core::{
-    self, Assignment, ConnId, Core, CoreConfig, Effect, Hello, JobKey, JobResult, LeaseResult, Refusal, RestoredRun,
-    RunEvent, RunState, RunSummary, StoreWrite, ToWorker,
+    self, Advance, Assignment, ConnId, Core, CoreConfig, Effect, Hello, JobKey, JobResult, LeaseResult, Refusal,
+    RestoredRun, RunEvent, RunState, RunSummary, StoreWrite, ToWorker,
 };
 use crate::experiment::Experiment;
 use crate::neat::Population;
@@ -53,8 +55,11 @@ struct State {
 }
 
 impl State {
-    /// Carries out the core's effects, in order.
-    fn run_effects(&mut self, store: &StoreWriter) {
+    /// Carries out the core's effects, in order, except the engine's work: the closed
+    /// generations to advance are returned, to be run once the lock is let go.
+    #[must_use = "the generations to advance must be run"]
+    fn run_effects(&mut self, store: &StoreWriter) -> Vec<Advance> {
+        let mut advances = Vec::new();
         for effect in self.core.take_effects() {
             match effect {
                 Effect::Send(conn, message) => {
@@ -74,8 +79,10 @@ impl State {
                         let _ = tx.send(event_proto(event));
                     }
                 }
+                Effect::Advance(advance) => advances.push(*advance),
             }
         }
+        advances
     }
 
     fn watcher(&mut self, id: &str) -> broadcast::Receiver<v1::ExperimentEvent> {
@@ -118,15 +125,18 @@ pub fn invalid(e: impl std::fmt::Display) -> Status {
 }
 
 impl Coordinator {
-    /// Reads the store once and resumes every running experiment exactly where it stopped.
-    /// A stored row that does not parse marks its experiment failed with the reason.
+    /// Reads the store once and resumes every experiment exactly where it stopped. The
+    /// stored runs are listed at once; their engines are rebuilt off the runtime, as a
+    /// submission's is, so serving starts before a large population is back. A stored row
+    /// that does not parse marks its experiment failed with the reason. Call it within a
+    /// tokio runtime.
     pub fn open(
         store: Store,
         domain: String,
         lease: Duration,
         urdf_base: &std::path::Path,
     ) -> anyhow::Result<Coordinator> {
-        let stored = store.load()?;
+        let mut stored = store.load()?;
         let writer = StoreWriter::spawn(store);
         let mut core = Core::new(CoreConfig { domain, lease });
         core.set_next_experiment(stored.next_seq);
@@ -134,9 +144,9 @@ impl Coordinator {
             core.restore_bench(identity, reason);
         }
         let mut broken = BTreeMap::new();
-        let now = Instant::now();
+        let mut resumed = Vec::new();
         for e in stored.experiments {
-            let generations = stored.generations.get(&e.id).cloned().unwrap_or_default();
+            let generations = stored.generations.remove(&e.id).unwrap_or_default();
             let experiment = match Experiment::parse(&e.source) {
                 Ok(x) => x,
                 Err(err) => {
@@ -159,77 +169,123 @@ impl Coordinator {
                 }
             };
             let mut state = e.state.clone();
-            let fail = |why: String, state: &mut RunState| {
-                if !matches!(state, RunState::Failed(_)) {
-                    tracing::error!(experiment = %e.id, reason = %why, "the store holds a corrupt row");
-                    *state = RunState::Failed(why);
-                }
-            };
             let mut history = Vec::new();
             for g in &generations {
                 match (&g.record, &g.best) {
                     (Ok(r), Ok(b)) => history.push((r.clone(), b.fitness)),
                     (Err(why), _) | (_, Err(why)) => {
-                        fail(why.clone(), &mut state);
+                        corrupt(&e.id, why.clone(), &mut state);
                         break;
                     }
                 }
             }
-            let population = match stored.last_states.get(&e.id) {
-                None => experiment.first_population(),
-                Some((generation, json)) => match Population::from_json(json) {
-                    Ok(mut p) if p.generation() == *generation => {
-                        if let Err(err) = p.advance() {
-                            fail(err.to_string(), &mut state);
-                        }
-                        p
-                    }
-                    _ => {
-                        fail(format!("the engine state of generation {generation} is corrupt"), &mut state);
-                        experiment.first_population()
-                    }
-                },
-            };
             let mut results = Vec::new();
-            for (_, r) in stored.results.get(&e.id).into_iter().flatten() {
+            for (_, r) in stored.results.remove(&e.id).into_iter().flatten() {
                 match r {
-                    Ok(job) => results.push(job.clone()),
-                    Err(why) => fail(why.clone(), &mut state),
+                    Ok(job) => results.push(job),
+                    Err(why) => corrupt(&e.id, why, &mut state),
                 }
             }
-            if state != e.state {
-                writer.write(StoreWrite::SetState { id: e.id.clone(), state: state.clone() });
-            }
-            core.restore(
-                RestoredRun {
-                    id: e.id.clone(),
-                    experiment,
-                    population,
-                    state,
-                    submitted_unix_ms: e.submitted_unix_ms,
-                    history,
-                    results,
-                },
-                now,
-            );
+            let direction = experiment.neat.fitness_direction;
+            let shown = RunSummary {
+                id: e.id.clone(),
+                name: experiment.experiment.name.clone(),
+                task: experiment.experiment.task.clone(),
+                state: state.clone(),
+                generations_done: history.len() as u64,
+                generations_budget: experiment.budget.generations.unwrap_or(0),
+                best_fitness: history.iter().map(|h| h.1).reduce(|b, f| if direction.better(f, b) { f } else { b }),
+                source: e.source.clone(),
+                submitted_unix_ms: e.submitted_unix_ms,
+            };
+            let last_state = stored.last_states.remove(&e.id);
+            let (id, stored_state, submitted_unix_ms) = (e.id, e.state, e.submitted_unix_ms);
+            let build = move || {
+                let mut state = state;
+                let population = match last_state {
+                    None => experiment.first_population(),
+                    Some((generation, json)) => match Population::from_json(&json) {
+                        Ok(mut p) if p.generation() == generation => {
+                            if let Err(err) = p.advance() {
+                                corrupt(&id, err.to_string(), &mut state);
+                            }
+                            p
+                        }
+                        _ => {
+                            let why = format!("the engine state of generation {generation} is corrupt");
+                            corrupt(&id, why, &mut state);
+                            experiment.first_population()
+                        }
+                    },
+                };
+                RestoredRun { id, experiment, population, state, submitted_unix_ms, history, results }
+            };
+            resumed.push((shown, stored_state, build));
         }
-        let mut state = State {
-            core,
-            streams: BTreeMap::new(),
-            watchers: BTreeMap::new(),
-            broken,
-            starting: BTreeMap::new(),
-            next_conn: 1,
-        };
-        state.run_effects(&writer);
-        Ok(Coordinator {
+        let coordinator = Coordinator {
             shared: Arc::new(Shared {
-                state: Mutex::new(state),
+                state: Mutex::new(State {
+                    core,
+                    streams: BTreeMap::new(),
+                    watchers: BTreeMap::new(),
+                    broken,
+                    starting: BTreeMap::new(),
+                    next_conn: 1,
+                }),
                 store: writer,
                 urdf_base: urdf_base.to_path_buf(),
                 builds: Arc::new(tokio::sync::Semaphore::new(CONCURRENT_BUILDS)),
             }),
-        })
+        };
+        for (shown, stored_state, build) in resumed {
+            coordinator.start_in_background(shown, stored_state, build);
+        }
+        Ok(coordinator)
+    }
+
+    /// Shows `shown` at once and builds its run's engine on a blocking thread (at most
+    /// [`CONCURRENT_BUILDS`] at once), then hands the run to the core. A cancel meanwhile
+    /// is honoured: the run joins cancelled and no worker sees a job of it. When the built
+    /// run's state differs from `stored` (a corrupt row found while building), the new
+    /// state is stored.
+    fn start_in_background(
+        &self,
+        shown: RunSummary,
+        stored: RunState,
+        build: impl FnOnce() -> RestoredRun + Send + 'static,
+    ) {
+        self.lock().starting.insert(shown.id.clone(), summary_proto(&shown));
+        let me = self.clone();
+        tokio::spawn(async move {
+            // The semaphore is never closed, so the permit always comes.
+            let permit = me.shared.builds.clone().acquire_owned().await;
+            let built = tokio::task::spawn_blocking(move || {
+                let _permit = permit;
+                build()
+            })
+            .await;
+            let mut state = me.lock();
+            let cancelled =
+                state.starting.remove(&shown.id).is_some_and(|e| e.state == v1::ExperimentState::Cancelled as i32);
+            match built {
+                Ok(mut run) => {
+                    if cancelled {
+                        run.state = RunState::Cancelled;
+                    } else if run.state != stored {
+                        me.shared.store.write(StoreWrite::SetState { id: run.id.clone(), state: run.state.clone() });
+                    }
+                    state.core.restore(run, Instant::now());
+                }
+                Err(e) => {
+                    let why = format!("building the engine failed: {e}");
+                    tracing::error!(experiment = %shown.id, error = %why, "experiment failed");
+                    let failed = RunState::Failed(why);
+                    me.shared.store.write(StoreWrite::SetState { id: shown.id.clone(), state: failed.clone() });
+                    state.broken.insert(shown.id.clone(), summary_proto(&RunSummary { state: failed, ..shown }));
+                }
+            }
+            me.carry_out(state);
+        });
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, State> {
@@ -240,8 +296,22 @@ impl Coordinator {
     fn event<T>(&self, f: impl FnOnce(&mut Core, Instant) -> T) -> T {
         let mut state = self.lock();
         let out = f(&mut state.core, Instant::now());
-        state.run_effects(&self.shared.store);
+        self.carry_out(state);
         out
+    }
+
+    /// Carries out the core's effects, lets go of the lock, then closes the generations
+    /// to advance, each on a blocking thread, handing each back to the core when done.
+    fn carry_out(&self, mut state: std::sync::MutexGuard<'_, State>) {
+        let advances = state.run_effects(&self.shared.store);
+        drop(state);
+        for advance in advances {
+            let me = self.clone();
+            tokio::task::spawn_blocking(move || {
+                let done = advance.run();
+                me.event(|core, now| core.advanced(done, now));
+            });
+        }
     }
 
     /// Checks the lease deadlines every [`TICK`] until `stop` resolves.
@@ -300,47 +370,15 @@ impl Coordinator {
             source,
             submitted_unix_ms: submitted,
         };
-        self.lock().starting.insert(id.clone(), summary_proto(&shown));
-        let me = self.clone();
         let run_id = id.clone();
-        tokio::spawn(async move {
-            // The semaphore is never closed, so the permit always comes.
-            let permit = me.shared.builds.clone().acquire_owned().await;
-            let built = tokio::task::spawn_blocking(move || {
-                let _permit = permit;
-                let population = experiment.first_population();
-                (experiment, population)
-            })
-            .await;
-            let mut state = me.lock();
-            let cancelled =
-                state.starting.remove(&run_id).is_some_and(|e| e.state == v1::ExperimentState::Cancelled as i32);
-            let now = Instant::now();
-            match built {
-                // Cancelled while it was built (and stored so): it joins as a stored run
-                // that ended, and no worker ever sees a job of it.
-                Ok((experiment, population)) if cancelled => state.core.restore(
-                    RestoredRun {
-                        id: run_id.clone(),
-                        experiment,
-                        population,
-                        state: RunState::Cancelled,
-                        submitted_unix_ms: submitted,
-                        history: Vec::new(),
-                        results: Vec::new(),
-                    },
-                    now,
-                ),
-                Ok((experiment, population)) => state.core.start(&run_id, experiment, population, submitted, now),
-                Err(e) => {
-                    let why = format!("building the first population failed: {e}");
-                    tracing::error!(experiment = %run_id, error = %why, "experiment failed");
-                    let failed = RunState::Failed(why);
-                    me.shared.store.write(StoreWrite::SetState { id: run_id.clone(), state: failed.clone() });
-                    state.broken.insert(run_id.clone(), summary_proto(&RunSummary { state: failed, ..shown }));
-                }
-            }
-            state.run_effects(&me.shared.store);
+        self.start_in_background(shown, RunState::Running, move || RestoredRun {
+            id: run_id,
+            population: experiment.first_population(),
+            experiment,
+            state: RunState::Running,
+            submitted_unix_ms: submitted,
+            history: Vec::new(),
+            results: Vec::new(),
         });
         Ok(id)
     }
@@ -382,6 +420,14 @@ impl Coordinator {
     /// The core's own account (workers, bench, leases, counters) and the store's.
     pub fn status(&self) -> (core::CoreStatus, crate::store::WriterStats) {
         (self.lock().core.status(), self.shared.store.stats())
+    }
+}
+
+/// Marks a stored run failed because a row of it is corrupt (an earlier failure stays).
+fn corrupt(id: &str, why: String, state: &mut RunState) {
+    if !matches!(state, RunState::Failed(_)) {
+        tracing::error!(experiment = %id, reason = %why, "the store holds a corrupt row");
+        *state = RunState::Failed(why);
     }
 }
 
@@ -616,10 +662,13 @@ impl v1::experiment_service_server::ExperimentService for Coordinator {
         request: Request<v1::CancelExperimentRequest>,
     ) -> Result<Response<v1::Experiment>, Status> {
         let id = request.into_inner().experiment_id;
-        // Cancelled while its population is built: it starts cancelled.
+        // Cancelled while its population is built: it starts cancelled (a stored run
+        // that had ended stays as it was).
         if let Some(shown) = self.lock().starting.get_mut(&id) {
-            shown.state = v1::ExperimentState::Cancelled as i32;
-            self.shared.store.write(StoreWrite::SetState { id: id.clone(), state: RunState::Cancelled });
+            if shown.state == v1::ExperimentState::Running as i32 {
+                shown.state = v1::ExperimentState::Cancelled as i32;
+                self.shared.store.write(StoreWrite::SetState { id: id.clone(), state: RunState::Cancelled });
+            }
             return Ok(Response::new(shown.clone()));
         }
         match self.event(|core, now| core.cancel(&id, now)) {
@@ -639,13 +688,13 @@ impl v1::experiment_service_server::ExperimentService for Coordinator {
             let state = self.lock();
             let run = state.core.run(&id).ok_or_else(|| not_found(&id))?;
             let (member, fitness) =
-                run.population.best().ok_or_else(|| Status::failed_precondition("no generation finished yet"))?;
+                run.best.as_ref().ok_or_else(|| Status::failed_precondition("no generation finished yet"))?;
             let found = run.history.iter().find(|s| s.best_genome_id == member.id);
             v1::GenomeRecord {
                 experiment_id: id.clone(),
                 generation: found.map_or(0, |s| s.generation),
                 genome_id: member.id,
-                fitness: Some(fitness),
+                fitness: Some(*fitness),
                 genome: Some(genome_to_proto(&member.genome)),
                 metrics: found.map(|s| s.best_metrics.clone().into_iter().collect()).unwrap_or_default(),
                 episodes: Vec::new(),
@@ -767,7 +816,7 @@ impl v1::worker_service_server::WorkerService for Coordinator {
             let mut state = me.lock();
             state.streams.remove(&conn);
             state.core.disconnect(conn, Instant::now());
-            state.run_effects(&me.shared.store);
+            me.carry_out(state);
         });
         Ok(Response::new(Box::pin(tokio_stream::wrappers::UnboundedReceiverStream::new(rx))))
     }

@@ -553,3 +553,43 @@ fn a_large_experiment_is_shown_and_cancellable_while_its_population_is_built() {
     c.start_coordinator().unwrap();
     assert_eq!(c.status(&id).unwrap()["state"], "EXPERIMENT_STATE_CANCELLED");
 }
+
+#[test]
+fn a_restarted_coordinator_lists_its_runs_at_once_and_resumes_them_off_the_runtime() {
+    // The engines of stored runs are rebuilt on blocking threads after serving starts (a
+    // 100,000-genome population takes minutes to speciate): until then each run is shown
+    // from the store, with its finished generations and best fitness, as it was.
+    let mut c = Cluster::new("resume-large");
+    c.start_coordinator().unwrap();
+    let large = |seed: u32| {
+        format!(
+            "[experiment]\nname = \"large\"\ntask = \"xor\"\nseed = {seed}\n[budget]\ngenerations = 3\n\
+             [neat]\npreset = \"reference\"\npopulation_size = 4000\nmax_population = 4000\n"
+        )
+    };
+    let finished = c.submit(&large(4)).unwrap();
+    c.add_worker(1).unwrap();
+    c.wait_finished(&finished, LONG).unwrap();
+    let before = c.status(&finished).unwrap();
+    c.workers.clear();
+    let waiting = c.submit(&large(5)).unwrap();
+    c.coordinator = None;
+    c.start_coordinator().unwrap();
+    assert_eq!(c.status(&finished).unwrap(), before);
+    assert_eq!(before["generations_done"], 3);
+    assert!(before["best_fitness"].as_f64().is_some(), "{before}");
+    let shown = c.status(&waiting).unwrap();
+    assert_eq!(
+        (shown["state"].as_str(), shown["generations_done"].as_u64()),
+        (Some("EXPERIMENT_STATE_RUNNING"), Some(0))
+    );
+    // Rebuilt, the finished run answers for its best genome, and the waiting one runs.
+    let best = c.cli(&["best", &finished, "--out", c.data.join("best.json").to_str().unwrap()]).unwrap();
+    assert!(best.status.success(), "{}", String::from_utf8_lossy(&best.stderr));
+    let genome: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(c.data.join("best.json")).unwrap()).unwrap();
+    assert_eq!(genome["fitness"], before["best_fitness"], "{genome}");
+    c.add_worker(1).unwrap();
+    let end = c.wait_generations(&waiting, 3, LONG).unwrap();
+    assert_eq!((end["state"].as_str(), end["generations_done"].as_u64()), (Some("EXPERIMENT_STATE_FINISHED"), Some(3)));
+}

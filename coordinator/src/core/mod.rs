@@ -10,6 +10,7 @@
 //! | module | concept |
 //! |---|---|
 //! | [`runs`] | one experiment: its jobs (one per episode of a genome), accepted answers, history |
+//! | [`advance`] | a closed generation through the engine, off the core (an effect out, an event back) |
 //! | [`leases`] | the lease table: who holds which jobs until when |
 //! | [`workers`] | connected streams, per-identity counts, the bench |
 //!
@@ -27,6 +28,7 @@
 //!   is benched instead;
 //! - a generation closes as soon as its last job is in, whatever event brought it.
 
+pub mod advance;
 pub mod leases;
 pub mod runs;
 pub mod workers;
@@ -34,6 +36,7 @@ pub mod workers;
 use crate::experiment::Experiment;
 use crate::neat::Population;
 use crate::records::{BestRecord, GenerationRecord};
+pub use advance::{Advance, Advanced};
 use leases::{Lease, LeaseTable};
 use neatwalk_shared::{Evaluation, Genome};
 pub use runs::{JobKey, Run, RunState, RunSummary};
@@ -186,6 +189,9 @@ pub enum Effect {
     Close(ConnId, String),
     Persist(StoreWrite),
     Publish(String, RunEvent),
+    /// Run this closed generation through the engine and hand it back with
+    /// [`Core::advanced`].
+    Advance(Box<Advance>),
 }
 
 /// Why a call was refused.
@@ -255,20 +261,22 @@ impl Core {
     // ---------------------------------------------------------------------------------
     // Experiments
 
-    /// Takes back a run from the store: its finished generations, then the accepted
-    /// results of the running one (which may complete it).
+    /// Takes a run in: a new one (nothing done yet) or one from the store, with its
+    /// finished generations and the accepted results of the running one (which may
+    /// complete it). Its jobs are dispatched at once.
     pub fn restore(&mut self, run: RestoredRun, now: Instant) {
         let RestoredRun { id, experiment, population, state, submitted_unix_ms, history, results } = run;
         let mut r = Run::new(id.clone(), experiment, population, submitted_unix_ms, now);
         r.state = state;
+        // The restored engine's best genome covers these generations already.
         for (record, best) in history {
-            r.record_generation(record, best);
+            r.record_generation(record, (None, best));
         }
         let running = r.state == RunState::Running;
+        let (task, generation) = (r.experiment.experiment.task.clone(), r.open_generation_number());
         self.runs.insert(id.clone(), r);
         if running {
-            let generation = self.runs[&id].population.generation();
-            tracing::info!(experiment = %id, generation, accepted = results.len(), "resuming");
+            tracing::info!(experiment = %id, %task, generation, accepted = results.len(), "experiment running");
             let run = self.runs.get_mut(&id).expect("inserted");
             for (key, e) in results {
                 if run.open(key) {
@@ -276,6 +284,7 @@ impl Core {
                 }
             }
             self.maybe_finish_generation(&id, now);
+            self.dispatch(now);
         }
     }
 
@@ -289,14 +298,6 @@ impl Core {
         let id = format!("exp-{:04}", self.next_experiment);
         self.next_experiment += 1;
         id
-    }
-
-    /// Starts an experiment whose row is already stored under `id`.
-    pub fn start(&mut self, id: &str, experiment: Experiment, population: Population, submitted: i64, now: Instant) {
-        tracing::info!(experiment = %id, task = %experiment.experiment.task, "experiment submitted");
-        let run = Run::new(id.to_string(), experiment, population, submitted, now);
-        self.runs.insert(id.to_string(), run);
-        self.dispatch(now);
     }
 
     /// Cancels a running experiment: its queue is emptied and its leases cancelled.
@@ -451,7 +452,7 @@ impl Core {
     /// now on and not back to that worker while another can take them.
     fn lose(&mut self, lease: Lease, crashed: bool) {
         let Some(run) = self.runs.get_mut(&lease.experiment) else { return };
-        if run.population.generation() != lease.generation {
+        if run.open_generation_number() != Some(lease.generation) {
             return;
         }
         let open: Vec<JobKey> = lease.jobs.iter().copied().filter(|&k| run.open(k)).collect();
@@ -477,6 +478,7 @@ impl Core {
             self.workers.identities_serving(&run.experiment.experiment.task)
         };
         let run = self.runs.get_mut(run_id).expect("caller checked");
+        let generation = run.open_generation_number();
         let f = run.failures.entry(key).or_default();
         f.failed_on.insert(identity.to_string());
         let max = run.experiment.evaluation.max_attempts as usize;
@@ -485,7 +487,7 @@ impl Core {
         if f.failed_on.len() >= max || everyone {
             tracing::warn!(
                 experiment = run_id,
-                generation = run.population.generation(),
+                generation,
                 genome = key.genome_id,
                 episode = key.episode,
                 reason = why,
@@ -538,7 +540,7 @@ impl Core {
         let lease = self.leases.remove(result.lease_id).expect("checked");
         let (run_id, generation) = (lease.experiment.clone(), lease.generation);
         let Some(run) = self.runs.get_mut(&run_id) else { return };
-        if run.population.generation() != generation || run.state != RunState::Running {
+        if run.open_generation_number() != Some(generation) || run.state != RunState::Running {
             return; // a late answer for a closed generation
         }
         if !lease.expired && !result.results.is_empty() {
@@ -620,74 +622,59 @@ impl Core {
         }
     }
 
-    /// Closes the generation of `run_id` if every genome has its fitness: the record is
-    /// stored and published, the engine advances, the budget is checked.
+    /// Closes the generation of `run_id` if every genome has its fitness: its engine goes
+    /// out as an [`Advance`] (the run has no open job until [`Core::advanced`]), and its
+    /// leases (speculative copies, tombstones) are done.
     fn maybe_finish_generation(&mut self, run_id: &str, now: Instant) {
         let Some(run) = self.runs.get_mut(run_id) else { return };
+        let Some(population) = run.population.as_ref() else { return };
         // Every genome told to the engine has its evaluation here: fewer evaluations than
         // members is the cheap answer to "not complete" on every result but the last.
         if run.state != RunState::Running
-            || run.evaluations.len() < run.population.members().len()
-            || !run.population.is_complete()
+            || run.evaluations.len() < population.members().len()
+            || !population.is_complete()
         {
             return;
         }
-        let stats = match run.population.stats() {
-            Ok(s) => s,
-            Err(e) => {
-                tracing::error!(%e, "stats");
-                return;
-            }
-        };
-        let wall = now.duration_since(run.generation_started).as_secs_f64();
-        let best = run.population.member(stats.best_id).cloned().expect("best member");
-        let best_eval = run.evaluations.get(&best.id).cloned().unwrap_or_else(|| Evaluation::new(0.0, false));
-        let record = GenerationRecord {
-            generation: stats.generation,
-            evaluations: stats.evaluations as u64,
-            min_fitness: stats.min_fitness,
-            mean_fitness: stats.mean_fitness,
-            median_fitness: stats.median_fitness,
-            max_fitness: stats.max_fitness,
-            species: stats.species.len() as u32,
-            species_sizes: stats.species.iter().map(|s| s.1 as u32).collect(),
-            species_ids: stats.species.iter().map(|s| s.0).collect(),
-            best_hidden_nodes: stats.best_hidden_nodes as u32,
-            best_enabled_connections: stats.best_enabled_connections as u32,
-            mean_hidden_nodes: stats.mean_hidden_nodes,
-            mean_enabled_connections: stats.mean_enabled_connections,
-            evaluations_per_second: stats.evaluations as f64 / wall.max(1e-9),
-            wall_ms: wall * 1e3,
-            best_metrics: best_eval.metrics.clone(),
-            best_genome_id: best.id,
-        };
-        let best_fitness = best.fitness.expect("complete");
-        let best_record = BestRecord {
-            experiment_id: run_id.to_string(),
-            task: run.experiment.experiment.task.clone(),
-            generation: stats.generation,
-            genome_id: best.id,
-            fitness: best_fitness,
-            metrics: best_eval.metrics,
-            genome: best.genome,
-            episodes: if run.episodes() > 1 {
-                (0..run.episodes())
-                    .filter_map(|episode| run.accepted.get(&JobKey { genome_id: best.id, episode }).cloned())
-                    .collect()
-            } else {
-                Vec::new()
-            },
-        };
-        self.effects.push(Effect::Persist(StoreWrite::FinishGeneration(Box::new(FinishedGeneration {
+        let closed = population.generation();
+        let advance = Advance {
             experiment: run_id.to_string(),
-            record: record.clone(),
-            state_json: run.population.to_json(),
-            best: best_record,
-        }))));
-        self.effects.push(Effect::Publish(run_id.to_string(), RunEvent::Generation(record.clone())));
-        run.record_generation(record, best_fitness);
-        let ended = if let Err(e) = run.population.advance() {
-            run.state = RunState::Failed(e.to_string());
+            task: run.experiment.experiment.task.clone(),
+            population: run.population.take().expect("checked"),
+            evaluations: std::mem::take(&mut run.evaluations),
+            accepted: std::mem::take(&mut run.accepted),
+            episodes: run.episodes(),
+            wall_seconds: now.duration_since(run.generation_started).as_secs_f64(),
+        };
+        run.queue.clear();
+        run.failures.clear();
+        self.effects.push(Effect::Advance(Box::new(advance)));
+        self.drop_leases(|l| l.experiment == run_id && l.generation == closed);
+    }
+
+    /// A generation's [`Advance`] is done: the closed generation is stored and published
+    /// (also when the run was cancelled meanwhile: it did finish), then the budget is
+    /// checked and the next generation opened.
+    pub fn advanced(&mut self, done: Advanced, now: Instant) {
+        let Some(run) = self.runs.get_mut(&done.experiment) else { return };
+        let Advanced { experiment: run_id, population, finished, outcome } = done;
+        run.population = Some(population);
+        if let Ok(closed) = finished {
+            let fitness = closed.best_record.fitness;
+            self.effects.push(Effect::Persist(StoreWrite::FinishGeneration(Box::new(FinishedGeneration {
+                experiment: run_id.clone(),
+                record: closed.record.clone(),
+                state_json: closed.state_json,
+                best: closed.best_record,
+            }))));
+            self.effects.push(Effect::Publish(run_id.clone(), RunEvent::Generation(closed.record.clone())));
+            run.record_generation(closed.record, (Some(closed.best), fitness));
+        }
+        if run.state != RunState::Running {
+            return;
+        }
+        let ended = if let Err(why) = outcome {
+            run.state = RunState::Failed(why);
             true
         } else if run.budget_reached() {
             run.state = RunState::Finished;
@@ -697,11 +684,9 @@ impl Core {
             false
         };
         if ended {
-            self.end_run(run_id);
+            self.end_run(&run_id);
         }
-        // Leases of the closed generation (speculative copies, tombstones) are done.
-        let closed = stats.generation;
-        self.drop_leases(|l| l.experiment == run_id && l.generation == closed);
+        self.dispatch(now);
     }
 
     // ---------------------------------------------------------------------------------
@@ -836,12 +821,13 @@ impl Core {
     fn send_lease(&mut self, conn: ConnId, run_id: &str, keys: Vec<JobKey>, copied: bool, now: Instant) {
         let run = &self.runs[run_id];
         let worker = self.workers.get_mut(conn).expect("connected");
-        let generation = run.population.generation();
+        let population = run.population.as_ref().expect("jobs are sent only of an open generation");
+        let generation = population.generation();
         let (seed, evaluation) = (run.experiment.experiment.seed, &run.experiment.evaluation);
         let jobs = keys
             .iter()
             .filter_map(|&key| {
-                let m = run.population.member(key.genome_id)?;
+                let m = population.member(key.genome_id)?;
                 let seed = evaluation.episode_seed(seed, generation, key.genome_id, key.episode);
                 Some(Job { key, seed, genome: m.genome.clone() })
             })

@@ -9,8 +9,8 @@
 
 use crate::episodes;
 use crate::experiment::Experiment;
-use crate::neat::Population;
 use crate::neat::config::FitnessDirection;
+use crate::neat::{Member, Population};
 use crate::records::GenerationRecord;
 use neatwalk_shared::Evaluation;
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
@@ -106,11 +106,13 @@ pub struct Run {
     /// A hash of the task name and its config: workers cache built tasks by it.
     pub task_hash: String,
     pub task_toml: String,
-    pub population: Population,
+    /// The engine; `None` while a closed generation is advanced off the core (see
+    /// [`super::Advance`]): no job is open then.
+    pub population: Option<Population>,
     pub state: RunState,
-    /// Jobs of the current generation waiting for a worker (a job may appear twice; the
-    /// second pop of an answered job is skipped).
-    pub queue: VecDeque<JobKey>,
+    /// Jobs of the current generation waiting for a worker (an answered job still queued
+    /// is skipped when popped).
+    pub queue: JobQueue,
     pub failures: BTreeMap<JobKey, JobFailures>,
     /// Accepted evaluations of the current generation's jobs.
     pub accepted: BTreeMap<JobKey, Evaluation>,
@@ -121,7 +123,68 @@ pub struct Run {
     pub seconds_per_job: Option<f64>,
     pub history: Vec<GenerationRecord>,
     pub best_fitness: Option<f64>,
+    /// The best genome of every finished generation (the engine's own account, kept here
+    /// so that it can be read while the engine is away advancing).
+    pub best: Option<(Member, f64)>,
     pub submitted_unix_ms: i64,
+}
+
+/// Jobs waiting for a worker, in order, each at most once: whether a job is queued is a
+/// set lookup, not a scan (a lost lease re-queues up to 4,096 jobs into a queue of up to
+/// the population's size).
+#[derive(Debug, Default)]
+pub struct JobQueue {
+    order: VecDeque<JobKey>,
+    queued: std::collections::HashSet<JobKey>,
+}
+
+impl JobQueue {
+    /// Appends `key` unless it is queued already.
+    pub fn push_back(&mut self, key: JobKey) {
+        if self.queued.insert(key) {
+            self.order.push_back(key);
+        }
+    }
+
+    /// Puts `key` first unless it is queued already.
+    pub fn push_front(&mut self, key: JobKey) {
+        if self.queued.insert(key) {
+            self.order.push_front(key);
+        }
+    }
+
+    pub fn pop_front(&mut self) -> Option<JobKey> {
+        let key = self.order.pop_front()?;
+        self.queued.remove(&key);
+        Some(key)
+    }
+
+    pub fn clear(&mut self) {
+        self.order.clear();
+        self.queued.clear();
+    }
+
+    pub fn len(&self) -> usize {
+        self.order.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.order.is_empty()
+    }
+
+    pub fn iter(&self) -> impl Iterator<Item = &JobKey> {
+        self.order.iter()
+    }
+}
+
+impl FromIterator<JobKey> for JobQueue {
+    fn from_iter<I: IntoIterator<Item = JobKey>>(keys: I) -> JobQueue {
+        let mut queue = JobQueue::default();
+        for key in keys {
+            queue.push_back(key);
+        }
+        queue
+    }
 }
 
 /// FNV-1a of the task name and config: the task's cache key on workers.
@@ -151,14 +214,15 @@ impl Run {
     ) -> Run {
         let task_toml = experiment.task_toml();
         let task_hash = task_hash(&experiment.experiment.task, &task_toml);
+        let best = population.best().map(|(m, f)| (m.clone(), f));
         let mut run = Run {
             id,
             experiment,
             task_hash,
             task_toml,
-            population,
+            population: Some(population),
             state: RunState::Running,
-            queue: VecDeque::new(),
+            queue: JobQueue::default(),
             failures: BTreeMap::new(),
             accepted: BTreeMap::new(),
             evaluations: BTreeMap::new(),
@@ -166,6 +230,7 @@ impl Run {
             seconds_per_job: None,
             history: Vec::new(),
             best_fitness: None,
+            best,
             submitted_unix_ms,
         };
         run.open_generation(now);
@@ -177,12 +242,18 @@ impl Run {
         self.experiment.evaluation.episodes
     }
 
+    /// The number of the generation whose jobs are open (`None` while advancing).
+    pub fn open_generation_number(&self) -> Option<u64> {
+        self.population.as_ref().map(Population::generation)
+    }
+
     /// Queues every episode of every genome still without a fitness.
     pub fn open_generation(&mut self, now: Instant) {
         let episodes = self.episodes();
         self.queue = self
             .population
-            .pending()
+            .iter()
+            .flat_map(Population::pending)
             .flat_map(|m| (0..episodes).map(move |episode| JobKey { genome_id: m.id, episode }))
             .collect();
         self.failures.clear();
@@ -193,12 +264,12 @@ impl Run {
 
     /// Jobs in the current generation.
     pub fn job_count(&self) -> usize {
-        self.population.members().len() * self.episodes() as usize
+        self.population.as_ref().map_or(0, |p| p.members().len()) * self.episodes() as usize
     }
 
     /// Whether a job belongs to the current generation.
     pub fn has_job(&self, key: JobKey) -> bool {
-        key.episode < self.episodes() && self.population.member(key.genome_id).is_some()
+        key.episode < self.episodes() && self.population.as_ref().is_some_and(|p| p.member(key.genome_id).is_some())
     }
 
     /// Whether a job still needs an answer.
@@ -218,7 +289,8 @@ impl Run {
             let e = &self.experiment.evaluation;
             let minimise = self.experiment.neat.fitness_direction == FitnessDirection::Minimize;
             let genome = episodes::aggregate(&done, e.aggregate, e.quantile, minimise);
-            if let Err(err) = self.population.tell(key.genome_id, genome.fitness) {
+            let told = self.population.as_mut().expect("a job is open").tell(key.genome_id, genome.fitness);
+            if let Err(err) = told {
                 tracing::error!(%err, experiment = %self.id, "the engine refused a fitness");
             }
             self.evaluations.insert(key.genome_id, genome);
@@ -227,16 +299,11 @@ impl Run {
 
     /// Puts a job back at the end of the queue (unless it is queued already).
     pub fn requeue(&mut self, key: JobKey) {
-        if !self.queue.contains(&key) {
-            self.queue.push_back(key);
-        }
+        self.queue.push_back(key);
     }
 
     pub fn better(&self, a: f64, b: f64) -> bool {
-        match self.experiment.neat.fitness_direction {
-            FitnessDirection::Maximize => a > b,
-            FitnessDirection::Minimize => a < b,
-        }
+        self.experiment.neat.fitness_direction.better(a, b)
     }
 
     pub fn budget_reached(&self) -> bool {
@@ -245,10 +312,15 @@ impl Run {
             || b.fitness_target.zip(self.best_fitness).is_some_and(|(t, f)| f == t || self.better(f, t))
     }
 
-    /// Appends a finished generation and updates the best fitness.
-    pub fn record_generation(&mut self, record: GenerationRecord, best_fitness: f64) {
-        if self.best_fitness.is_none_or(|b| self.better(best_fitness, b)) {
-            self.best_fitness = Some(best_fitness);
+    /// Appends a finished generation and updates the best fitness (and, when the
+    /// generation's best genome is given, the best genome: first on ties, as the engine).
+    pub fn record_generation(&mut self, record: GenerationRecord, best: (Option<Member>, f64)) {
+        let (member, fitness) = best;
+        if self.best_fitness.is_none_or(|b| self.better(fitness, b)) {
+            self.best_fitness = Some(fitness);
+            if let Some(m) = member {
+                self.best = Some((m, fitness));
+            }
         }
         self.history.push(record);
     }

@@ -57,6 +57,9 @@ struct Harness {
     cancels: Vec<(ConnId, u64)>,
     writes: Vec<StoreWrite>,
     noisy: bool,
+    /// Closed generations not yet advanced (while `hold_advances`).
+    held_advances: Vec<Advance>,
+    hold_advances: bool,
 }
 
 impl Harness {
@@ -70,6 +73,8 @@ impl Harness {
             cancels: Vec::new(),
             writes: Vec::new(),
             noisy: false,
+            held_advances: Vec::new(),
+            hold_advances: false,
         }
     }
 
@@ -91,34 +96,59 @@ impl Harness {
     fn submit(&mut self, experiment: Experiment) -> String {
         let id = self.core.reserve_experiment_id();
         let population = experiment.first_population();
-        self.core.start(&id, experiment, population, 0, self.now);
+        let run = RestoredRun {
+            id: id.clone(),
+            experiment,
+            population,
+            state: RunState::Running,
+            submitted_unix_ms: 0,
+            history: Vec::new(),
+            results: Vec::new(),
+        };
+        self.core.restore(run, self.now);
         self.collect();
         id
     }
 
-    /// Moves the core's effects to the fake workers and the logs.
+    /// Moves the core's effects to the fake workers and the logs; closed generations are
+    /// advanced in line (or held back, when `hold_advances`).
     fn collect(&mut self) {
-        for e in self.core.take_effects() {
-            match e {
-                Effect::Send(conn, ToWorker::Assignment(a)) => {
-                    if let Some(w) = self.workers.get_mut(&conn).filter(|w| w.alive) {
-                        w.held.push((a, 0));
-                    }
+        loop {
+            let effects = self.core.take_effects();
+            if effects.is_empty() {
+                return;
+            }
+            for e in effects {
+                self.effect(e);
+            }
+        }
+    }
+
+    fn effect(&mut self, e: Effect) {
+        match e {
+            Effect::Send(conn, ToWorker::Assignment(a)) => {
+                if let Some(w) = self.workers.get_mut(&conn).filter(|w| w.alive) {
+                    w.held.push((a, 0));
                 }
-                Effect::Send(conn, ToWorker::Cancel(id)) => {
-                    self.cancels.push((conn, id));
-                    if let Some(w) = self.workers.get_mut(&conn) {
-                        w.held.retain(|(a, _)| a.lease_id != id);
-                    }
+            }
+            Effect::Send(conn, ToWorker::Cancel(id)) => {
+                self.cancels.push((conn, id));
+                if let Some(w) = self.workers.get_mut(&conn) {
+                    w.held.retain(|(a, _)| a.lease_id != id);
                 }
-                Effect::Close(conn, reason) => {
-                    self.closed.push((conn, reason));
-                    if let Some(w) = self.workers.get_mut(&conn) {
-                        w.alive = false;
-                    }
+            }
+            Effect::Close(conn, reason) => {
+                self.closed.push((conn, reason));
+                if let Some(w) = self.workers.get_mut(&conn) {
+                    w.alive = false;
                 }
-                Effect::Persist(w) => self.writes.push(w),
-                Effect::Publish(..) => {}
+            }
+            Effect::Persist(w) => self.writes.push(w),
+            Effect::Publish(..) => {}
+            Effect::Advance(a) if self.hold_advances => self.held_advances.push(*a),
+            Effect::Advance(a) => {
+                let done = a.run();
+                self.core.advanced(done, self.now);
             }
         }
     }
@@ -565,4 +595,89 @@ fn a_lease_is_copied_only_once_it_is_slow_for_its_size() {
     assert_eq!(copied(&h), held.len(), "not copied once slow");
     h.finish(&id, 10_000);
     assert_eq!(h.outcome(&id), engine_outcome(&experiment("")));
+}
+
+impl Harness {
+    /// Steps, holding closed generations back, until one is held.
+    fn step_until_a_generation_closes(&mut self) -> Advance {
+        self.hold_advances = true;
+        for _ in 0..1000 {
+            if let Some(a) = self.held_advances.pop() {
+                return a;
+            }
+            self.step();
+        }
+        panic!("no generation closed");
+    }
+
+    fn assignments_held(&self) -> usize {
+        self.workers.values().map(|w| w.held.len()).sum()
+    }
+
+    fn generations_stored(&self) -> usize {
+        self.writes.iter().filter(|w| matches!(w, StoreWrite::FinishGeneration(_))).count()
+    }
+}
+
+#[test]
+fn a_closed_generation_advances_off_the_core_and_the_run_waits_for_it() {
+    let mut h = Harness::new(500);
+    h.connect(1, "a", Policy::Honest).unwrap();
+    h.connect(2, "b", Policy::Honest).unwrap();
+    let id = h.submit(experiment(""));
+    let advance = h.step_until_a_generation_closes();
+    assert_eq!(advance.experiment, id);
+    // While the engine is away the run has nothing to hand out, and nothing is recorded yet.
+    for _ in 0..20 {
+        h.step();
+    }
+    assert!(h.run(&id).population.is_none());
+    assert_eq!((h.core.status().queued, h.core.status().leases, h.assignments_held()), (0, 0, 0));
+    assert_eq!((h.run(&id).history.len(), h.generations_stored()), (0, 0));
+    // Back: generation 0 is stored and recorded, and generation 1's jobs go out.
+    h.hold_advances = false;
+    let done = advance.run();
+    h.core.advanced(done, h.now);
+    h.collect();
+    assert_eq!((h.run(&id).history.len(), h.generations_stored()), (1, 1));
+    assert!(h.assignments_held() > 0);
+    assert!(h.run(&id).best.as_ref().is_some_and(|(m, _)| m.id == h.run(&id).history[0].best_genome_id));
+    h.finish(&id, 10_000);
+    assert_eq!(h.outcome(&id), engine_outcome(&experiment("")));
+}
+
+#[test]
+fn a_run_cancelled_while_its_generation_advances_stores_that_generation_and_stops() {
+    let mut h = Harness::new(500);
+    h.connect(1, "a", Policy::Honest).unwrap();
+    let id = h.submit(experiment(""));
+    let advance = h.step_until_a_generation_closes();
+    h.core.cancel(&id, h.now).unwrap();
+    h.collect();
+    let done = advance.run();
+    h.core.advanced(done, h.now);
+    h.collect();
+    for _ in 0..20 {
+        h.step();
+    }
+    let run = h.run(&id);
+    assert_eq!((run.state.clone(), run.history.len(), h.generations_stored()), (RunState::Cancelled, 1, 1));
+    assert_eq!((h.core.status().queued, h.assignments_held()), (0, 0), "no job of generation 1 is sent");
+    assert!(run.population.as_ref().is_some_and(|p| p.generation() == 1), "the engine is back, advanced");
+}
+
+#[test]
+fn a_job_queue_holds_each_job_once_in_order() {
+    let key = |genome_id| JobKey { genome_id, episode: 0 };
+    let mut q: runs::JobQueue = [1, 2, 3].into_iter().map(key).collect();
+    q.push_back(key(2));
+    q.push_front(key(3));
+    q.push_back(key(4));
+    assert_eq!(q.len(), 4);
+    assert_eq!(q.pop_front(), Some(key(1)));
+    // Popped, a job can be queued again (at either end).
+    q.push_front(key(1));
+    let order: Vec<u64> = std::iter::from_fn(|| q.pop_front()).map(|k| k.genome_id).collect();
+    assert_eq!(order, vec![1, 2, 3, 4]);
+    assert!(q.is_empty());
 }

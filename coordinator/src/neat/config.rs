@@ -26,6 +26,16 @@ pub enum FitnessDirection {
     Minimize,
 }
 
+impl FitnessDirection {
+    /// Whether fitness `a` is strictly better than `b`.
+    pub fn better(self, a: f64, b: f64) -> bool {
+        match self {
+            FitnessDirection::Maximize => a > b,
+            FitnessDirection::Minimize => a < b,
+        }
+    }
+}
+
 /// How genomes are mutated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
