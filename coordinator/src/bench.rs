@@ -2,7 +2,7 @@
 //! own overhead per generation.
 
 use crate::local::evaluate_generation;
-use crate::neat::{NeatConfig, Population, Preset};
+use neatwalk_neat::{NeatConfig, Population, Preset};
 use neatwalk_shared::double_pole::DoublePole;
 use neatwalk_shared::xor::Xor;
 use neatwalk_shared::{Activation, Network, Task};

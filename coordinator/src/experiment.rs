@@ -10,7 +10,7 @@
 //! generations = 100
 //! fitness_target = 15.9
 //!
-//! [neat]              # required: preset + overrides (see neat::config)
+//! [neat]              # required: preset + overrides (see neatwalk_neat::config)
 //! preset = "canonical"
 //!
 //! [task]              # biped tasks only: BipedConfig keys
@@ -31,7 +31,7 @@
 //! Parsing is strict: every error names its key.
 
 use crate::episodes::Aggregate;
-use crate::neat::{ConfigError, NeatConfig};
+use neatwalk_neat::{ConfigError, NeatConfig};
 use neatwalk_shared::biped::BipedConfig;
 use neatwalk_worker::registry::{self, TaskConfig};
 use serde::{Deserialize, Serialize};
@@ -343,7 +343,7 @@ impl Experiment {
                 ));
             }
             // Built once here so a bad seed population is refused at submit, not at start.
-            crate::neat::Population::from_genomes(parsed.neat.clone(), genomes.clone(), parsed.experiment.seed)
+            neatwalk_neat::Population::from_genomes(parsed.neat.clone(), genomes.clone(), parsed.experiment.seed)
                 .map_err(|e| ConfigError::new(key, e.to_string()))?;
             parsed.initial_population = Some(genomes);
         }
@@ -351,15 +351,15 @@ impl Experiment {
     }
 
     /// Generation 0: fresh genomes from the seed, or the saved ones.
-    pub fn first_population(&self) -> crate::neat::Population {
+    pub fn first_population(&self) -> neatwalk_neat::Population {
         match &self.initial_population {
             Some(genomes) => {
-                crate::neat::Population::from_genomes(self.neat.clone(), genomes.clone(), self.experiment.seed)
+                neatwalk_neat::Population::from_genomes(self.neat.clone(), genomes.clone(), self.experiment.seed)
                     .expect("checked at parse")
             }
             None => {
                 let (inputs, outputs) = self.shape();
-                crate::neat::Population::new(self.neat.clone(), inputs, outputs, self.experiment.seed)
+                neatwalk_neat::Population::new(self.neat.clone(), inputs, outputs, self.experiment.seed)
             }
         }
     }

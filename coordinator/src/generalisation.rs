@@ -12,7 +12,7 @@
 //! guarantee of a run; the per-episode evaluations come back with the best genome.
 
 use crate::experiment::{Experiment, MAX_EPISODES};
-use crate::neat::ConfigError;
+use neatwalk_neat::ConfigError;
 use neatwalk_shared::{Evaluation, Genome};
 use serde::Serialize;
 use std::fmt::Write as _;

@@ -1,10 +1,11 @@
-//! The coordinator: it owns the population.
+//! The coordinator: it owns the population. The NEAT engine it drives is a crate of its
+//! own below it, `neatwalk-neat` (`coordinator/neat`: pure and synchronous, it depends on
+//! `neatwalk-shared` only).
 //!
 //! | module | concept |
 //! |---|---|
 //! | [`experiment`] | the experiment file: task, seed, budget, NEAT config, seed population, strict parsing |
 //! | [`sweep`] | a sweep file: a grid of values and seeds, expanded into experiment files |
-//! | [`neat`] | the pure, synchronous NEAT engine (config, mutation, crossover, speciation, reproduction, ask/tell) |
 //! | [`episodes`] | several episodes per genome: aggregation and summaries |
 //! | [`generalisation`] | the generalisation test: a controller on held-out episodes, and their summary |
 //! | [`records`] | the records a run leaves (generation stats, best genomes), one serde type each |
@@ -32,7 +33,6 @@ pub mod export;
 pub mod generalisation;
 pub mod local;
 pub mod metrics;
-pub mod neat;
 pub mod plot;
 pub mod records;
 pub mod results;

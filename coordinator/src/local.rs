@@ -4,7 +4,7 @@
 //! benchmarks and by tests. Results are told in genome-id order, so the run is the same
 //! whatever the thread count.
 
-use crate::neat::Population;
+use neatwalk_neat::Population;
 use neatwalk_shared::{Evaluation, Genome, Network, Task};
 use std::sync::atomic::{AtomicUsize, Ordering};
 

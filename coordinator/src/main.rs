@@ -242,7 +242,7 @@ async fn main() -> anyhow::Result<()> {
             Experiment::parse(&source).map_err(|e| anyhow::anyhow!("{}: {e}", experiment.display()))?;
             let summary = run_embedded(&source, workers, threads, out, gif_generations.as_deref()).await?;
             println!("{}", serde_json::to_string_pretty(&summary)?);
-            eprintln!("results in {}", out.display());
+            eprintln!("results in {}; open {} to see them", out.display(), out.join("report.html").display());
         }
         Command::Submit { ref experiment, ref population } => {
             let text = read_experiment(experiment, population.as_deref())?;
@@ -251,7 +251,7 @@ async fn main() -> anyhow::Result<()> {
         }
         Command::Sweep { ref experiment, ref population, workers, threads, ref out, submit, seeds, ref values } => {
             let mut source = read_experiment(experiment, population.as_deref())?;
-            let err = |e: neatwalk_coordinator::neat::ConfigError| anyhow::anyhow!("{}: {e}", experiment.display());
+            let err = |e: neatwalk_neat::ConfigError| anyhow::anyhow!("{}: {e}", experiment.display());
             if let Some(n) = seeds {
                 source = neatwalk_coordinator::sweep::with_seeds(&source, n).map_err(err)?;
             }

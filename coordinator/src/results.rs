@@ -11,33 +11,11 @@
 //! `report.html` (all of the above on one self-contained page).
 
 use crate::generalisation::Summary;
-use crate::records::{BestRecord, GenerationRecord};
+use crate::records::{BestRecord, GenerationRecord, StatsRow};
 use crate::store::Store;
 use anyhow::{Context, bail};
 use std::fmt::Write as _;
 use std::path::Path;
-
-/// The metric columns of `stats.csv` (the best genome's task metrics), when present.
-/// With several episodes per genome, `fell` is the share that fell and the spread of
-/// distance and seconds survived over the episodes follows.
-const METRICS: [&str; 16] = [
-    "distance",
-    "steps_survived",
-    "fell",
-    "mean_abs_pitch",
-    "steps_right",
-    "steps_left",
-    "effort",
-    "error",
-    "episodes",
-    "seconds_survived",
-    "seconds_survived_min",
-    "seconds_survived_median",
-    "seconds_survived_max",
-    "distance_min",
-    "distance_median",
-    "distance_max",
-];
 
 /// Writes the results folder of `experiment_id` from the store in `data_dir`.
 ///
@@ -62,45 +40,15 @@ pub fn write(
         .into_iter()
         .map(|g| Ok((g.record.map_err(anyhow::Error::msg)?, g.best.map_err(anyhow::Error::msg)?)))
         .collect::<anyhow::Result<_>>()?;
-    let mut csv = String::from(
-        "generation,evaluations,min_fitness,mean_fitness,median_fitness,max_fitness,species,best_hidden_nodes,best_enabled_connections,mean_hidden_nodes,mean_enabled_connections,evaluations_per_second,wall_ms",
-    );
-    for m in METRICS {
-        write!(csv, ",best_{m}")?;
-    }
-    csv.push('\n');
     let mut best_overall: Option<&BestRecord> = None;
     for (s, best) in &generations {
-        write!(
-            csv,
-            "{},{},{},{},{},{},{},{},{},{},{},{:.1},{:.3}",
-            s.generation,
-            s.evaluations,
-            s.min_fitness,
-            s.mean_fitness,
-            s.median_fitness,
-            s.max_fitness,
-            s.species,
-            s.best_hidden_nodes,
-            s.best_enabled_connections,
-            s.mean_hidden_nodes,
-            s.mean_enabled_connections,
-            s.evaluations_per_second,
-            s.wall_ms
-        )?;
-        for m in METRICS {
-            match s.best_metrics.get(m) {
-                Some(v) => write!(csv, ",{v}")?,
-                None => csv.push(','),
-            }
-        }
-        csv.push('\n');
         std::fs::write(out.join(format!("best/gen-{:04}.json", s.generation)), serde_json::to_string_pretty(best)?)?;
         if best_overall.is_none_or(|b| best.fitness > b.fitness) {
             best_overall = Some(best);
         }
     }
-    std::fs::write(out.join("stats.csv"), csv)?;
+    let rows: Vec<StatsRow> = generations.iter().map(|(s, _)| StatsRow::from(s)).collect();
+    StatsRow::write_all(&out.join("stats.csv"), &rows)?;
     let stats: Vec<&GenerationRecord> = generations.iter().map(|(s, _)| s).collect();
     let curve = |name, colour, f: fn(&GenerationRecord) -> f64| crate::plot::Series {
         name,
@@ -126,7 +74,7 @@ pub fn write(
         stats.iter().map(|s| s.species_ids.iter().copied().zip(s.species_sizes.iter().copied()).collect()).collect();
     std::fs::write(out.join("species.svg"), crate::plot::species_stack(&format!("{heading}: species"), &species))?;
     if let Some((_, state)) = store.last_state(experiment_id)? {
-        let p = crate::neat::Population::from_json(&state).context("the stored engine state is corrupt")?;
+        let p = neatwalk_neat::Population::from_json(&state).context("the stored engine state is corrupt")?;
         let genomes: Vec<_> = p.members().iter().map(|m| &m.genome).collect();
         std::fs::write(out.join("population-final.json"), serde_json::to_string(&genomes)?)?;
     }
@@ -416,10 +364,12 @@ fn write_report(
     // Every generation, figures rounded for reading (stats.csv has them in full), in a
     // box that scrolls rather than widening the page.
     html.push_str("<h2>Generations</h2>\n<div style=\"overflow:auto;max-height:30em\">\n<table>\n");
-    for (i, line) in read("stats.csv").lines().enumerate() {
+    let mut table = csv::Reader::from_path(out.join("stats.csv"))?;
+    let header = table.headers()?.clone();
+    for (i, record) in std::iter::once(Ok(header)).chain(table.records()).enumerate() {
         let cell = if i == 0 { "th" } else { "td" };
         html.push_str("<tr>");
-        for c in line.split(',') {
+        for c in &record? {
             let text = match c.parse::<f64>() {
                 Ok(v) if i > 0 => round_for_people(v),
                 _ => c.to_string(),
@@ -446,31 +396,24 @@ pub struct RunCurve {
 
 /// Reads `stats.csv` of a results folder.
 pub fn read_curve(dir: &Path) -> anyhow::Result<RunCurve> {
-    let csv =
-        std::fs::read_to_string(dir.join("stats.csv")).with_context(|| format!("{}: no stats.csv", dir.display()))?;
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().context("empty stats.csv")?.split(',').collect();
-    let col =
-        |name: &str| header.iter().position(|h| *h == name).with_context(|| format!("stats.csv has no {name} column"));
-    let (m, h, c) = (col("max_fitness")?, col("best_hidden_nodes")?, col("best_enabled_connections")?);
-    let w = header.iter().position(|h| *h == "wall_ms");
+    let path = dir.join("stats.csv");
+    if !path.is_file() {
+        bail!("{}: no stats.csv", dir.display());
+    }
+    let rows = StatsRow::read_all(&path).map_err(anyhow::Error::msg)?;
     let file = dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned());
     // A sweep's folders are `<setting>/seed-N`: the setting is part of the name.
     let name = match dir.parent().and_then(Path::file_name) {
         Some(parent) if file.starts_with("seed-") => format!("{}/{file}", parent.to_string_lossy()),
         _ => file,
     };
-    let mut curve =
-        RunCurve { name, max_fitness: Vec::new(), best_hidden: Vec::new(), best_connections: Vec::new(), wall_s: 0.0 };
-    for line in lines {
-        let cells: Vec<&str> = line.split(',').collect();
-        let get = |i: usize| cells.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
-        curve.max_fitness.push(get(m));
-        curve.best_hidden.push(get(h));
-        curve.best_connections.push(get(c));
-        curve.wall_s += w.map_or(f64::NAN, |w| get(w) / 1000.0);
-    }
-    Ok(curve)
+    Ok(RunCurve {
+        name,
+        max_fitness: rows.iter().map(|r| r.max_fitness).collect(),
+        best_hidden: rows.iter().map(|r| f64::from(r.best_hidden_nodes)).collect(),
+        best_connections: rows.iter().map(|r| f64::from(r.best_enabled_connections)).collect(),
+        wall_s: rows.iter().map(|r| r.wall_ms / 1000.0).sum(),
+    })
 }
 
 /// `coordinator compare`: the best-fitness curves of several runs on one chart (runs of

@@ -17,9 +17,9 @@ use crate::core::{
     RestoredRun, RunEvent, RunState, RunSummary, StoreWrite, ToWorker,
 };
 use crate::experiment::Experiment;
-use crate::neat::Population;
 use crate::records::GenerationRecord;
 use crate::store::{Store, StoreWriter};
+use neatwalk_neat::Population;
 use neatwalk_proto::genome_to_proto;
 use neatwalk_proto::v1::{self, coordinator_message, experiment_event, genome_result, worker_message};
 use neatwalk_shared::Evaluation;

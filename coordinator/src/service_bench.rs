@@ -3,8 +3,8 @@
 
 use crate::cli::Embedded;
 use crate::local::evaluate_pending;
-use crate::neat::{NeatConfig, Population, Preset};
 use crate::records::GenerationRecord;
+use neatwalk_neat::{NeatConfig, Population, Preset};
 use neatwalk_proto::v1;
 use std::time::{Duration, Instant};
 
@@ -275,4 +275,32 @@ pub async fn submit_latency(population: usize, repeats: usize) -> anyhow::Result
     cluster.shutdown().await;
     let _ = std::fs::remove_dir_all(&data);
     Ok(crate::bench::median(&ms))
+}
+
+/// A restart with a stored `population`-genome run (XOR, reference preset) whose engine
+/// must be rebuilt: how long after the restart the first `ListExperiments` is answered,
+/// and how long until the run's engine is back (its `GetBestGenome` answers), in ms.
+pub async fn restart_latency(population: usize) -> anyhow::Result<(f64, f64)> {
+    let data = scratch("restart");
+    let text = format!(
+        "[experiment]\ntask = \"xor\"\nseed = 1\n[budget]\ngenerations = 1\n[neat]\npreset = \"reference\"\n\
+         population_size = {population}\nmax_population = {population}\n"
+    );
+    let cluster = Embedded::start(&data).await?;
+    let id = cluster.client().await?.submit(&text).await?;
+    // GetBestGenome waits for the run's engine ("no generation finished yet" then): once
+    // it answers, the first build is done and cannot compete with the one measured.
+    let _ = cluster.client().await?.best(&id).await;
+    cluster.shutdown().await;
+    let start = Instant::now();
+    let cluster = Embedded::start(&data).await?;
+    let mut client = cluster.client().await?;
+    let listed = client.list().await?;
+    let first_list_ms = start.elapsed().as_secs_f64() * 1e3;
+    anyhow::ensure!(listed.iter().any(|e| e.experiment_id == id), "the restarted coordinator does not list {id}");
+    let _ = client.best(&id).await;
+    let rebuilt_ms = start.elapsed().as_secs_f64() * 1e3;
+    cluster.shutdown().await;
+    let _ = std::fs::remove_dir_all(&data);
+    Ok((first_list_ms, rebuilt_ms))
 }

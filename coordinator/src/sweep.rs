@@ -15,7 +15,7 @@
 //! so a bad key or value is refused before anything runs.
 
 use crate::experiment::{Experiment, parse_table};
-use crate::neat::ConfigError;
+use neatwalk_neat::ConfigError;
 
 /// One experiment of a sweep.
 #[derive(Debug, Clone, PartialEq)]

@@ -5,6 +5,7 @@
 //! executables (`target/<profile>/`).
 
 use anyhow::{Context, bail};
+use neatwalk_coordinator::records::StatsRow;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -236,16 +237,13 @@ impl Cluster {
 }
 
 /// What must be identical between two runs of one experiment: `stats.csv` without the
-/// timing columns, and the best genome of every generation.
+/// timings, and the best genome of every generation.
 pub fn outcome(results: &Path) -> anyhow::Result<String> {
-    let csv = std::fs::read_to_string(results.join("stats.csv"))?;
     let mut out = String::new();
-    for line in csv.lines() {
-        let cols: Vec<&str> = line.split(',').collect();
-        // Columns 11 and 12 are evaluations_per_second and wall_ms.
-        let kept: Vec<&str> = cols.iter().enumerate().filter(|(i, _)| *i != 11 && *i != 12).map(|(_, c)| *c).collect();
-        out.push_str(&kept.join(","));
-        out.push('\n');
+    for mut row in StatsRow::read_all(&results.join("stats.csv")).map_err(anyhow::Error::msg)? {
+        (row.evaluations_per_second, row.wall_ms) = (0.0, 0.0);
+        // Debug prints every float exactly (shortest round trip).
+        out.push_str(&format!("{row:?}\n"));
     }
     let mut names: Vec<_> = std::fs::read_dir(results.join("best"))?.filter_map(|e| e.ok()).map(|e| e.path()).collect();
     names.sort();

@@ -5,7 +5,7 @@
 use anyhow::{Context, bail};
 use clap::Parser;
 use neatwalk_coordinator::bench;
-use neatwalk_coordinator::neat::{NeatConfig, Preset};
+use neatwalk_neat::{NeatConfig, Preset};
 
 #[derive(Parser)]
 #[command(

@@ -1,5 +1,6 @@
 //! `service-bench`: dispatch throughput, two-worker scaling, idle connections, 1,000 busy
-//! simulated worker streams, submit latency of a 100,000-genome experiment. Prints a table,
+//! simulated worker streams, submit latency of a 100,000-genome experiment, the first answer
+//! of a coordinator restarted with one stored. Prints a table,
 //! then one JSON object as the last line.
 
 use neatwalk_coordinator::service_bench;
@@ -34,6 +35,12 @@ async fn main() -> anyhow::Result<()> {
         busy.process_cpu_seconds,
         busy.cpu_share * 100.0
     );
+    let (restart_list_ms, restart_rebuilt_ms) = service_bench::restart_latency(100_000).await?;
+    println!(
+        "restart with a stored 100,000-genome run (reference preset): first list answered after \
+         {restart_list_ms:.1} ms; the run's engine back after {:.1} s",
+        restart_rebuilt_ms / 1e3
+    );
     // Last: the cancelled runs' populations are still being built when the bench ends.
     let submit_ms = service_bench::submit_latency(100_000, 3).await?;
     println!("submit of a 100,000-genome experiment (reference preset): {submit_ms:.1} ms (median of 3)");
@@ -50,6 +57,8 @@ async fn main() -> anyhow::Result<()> {
             "experiment_beside_idle_finished": done,
             "busy_streams": busy,
             "submit_ms_population_100000": submit_ms,
+            "restart_first_list_ms_population_100000": restart_list_ms,
+            "restart_engine_rebuilt_ms_population_100000": restart_rebuilt_ms,
         })
     );
     Ok(())

@@ -8,8 +8,8 @@
 //! clients and other runs are served meanwhile; the run itself has no open job.
 
 use super::JobKey;
-use crate::neat::{Member, Population};
 use crate::records::{BestRecord, GenerationRecord};
+use neatwalk_neat::{Member, Population};
 use neatwalk_shared::Evaluation;
 use std::collections::BTreeMap;
 

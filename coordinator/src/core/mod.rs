@@ -34,10 +34,10 @@ pub mod runs;
 pub mod workers;
 
 use crate::experiment::Experiment;
-use crate::neat::Population;
 use crate::records::{BestRecord, GenerationRecord};
 pub use advance::{Advance, Advanced};
 use leases::{Lease, LeaseTable};
+use neatwalk_neat::Population;
 use neatwalk_shared::{Evaluation, Genome};
 pub use runs::{JobKey, Run, RunState, RunSummary};
 use std::collections::{BTreeMap, VecDeque};

@@ -9,9 +9,9 @@
 
 use crate::episodes;
 use crate::experiment::Experiment;
-use crate::neat::config::FitnessDirection;
-use crate::neat::{Member, Population};
 use crate::records::GenerationRecord;
+use neatwalk_neat::config::FitnessDirection;
+use neatwalk_neat::{Member, Population};
 use neatwalk_shared::Evaluation;
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::time::Instant;

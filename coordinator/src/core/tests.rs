@@ -1,7 +1,7 @@
 //! Every policy of the core, driven with a fake clock and fake workers.
 
 use super::*;
-use crate::neat::Population;
+use neatwalk_neat::Population;
 use neatwalk_shared::{Network, Task};
 
 const XOR: &str = "[experiment]\ntask = \"xor\"\nseed = 5\n[budget]\ngenerations = 6\n\

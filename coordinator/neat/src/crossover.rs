@@ -58,7 +58,7 @@ pub fn crossover(dominant: &Genome, recessive: &Genome, config: &NeatConfig, rng
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::neat::config::Preset;
+    use crate::config::Preset;
     use neatwalk_shared::{Activation, ConnectionGene, NodeGene, NodeId, NodeKind};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;

@@ -245,7 +245,7 @@ impl<R: Rng> Mutator<'_, R> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::neat::config::Preset;
+    use crate::config::Preset;
     use neatwalk_shared::{Activation, NodeId};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;

@@ -226,7 +226,7 @@ impl GeneCounts {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::neat::config::Preset;
+    use crate::config::Preset;
     use neatwalk_shared::{Activation, ConnectionGene, NodeId};
 
     fn genome(genes: &[(u64, f64)]) -> Genome {

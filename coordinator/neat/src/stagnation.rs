@@ -32,7 +32,7 @@ pub fn survivors(species: &[Species], scores: &[f64], generation: u64, config: &
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::neat::config::Preset;
+    use crate::config::Preset;
     use neatwalk_shared::{Activation, Genome};
 
     fn species(id: u64, members: Vec<usize>) -> Species {

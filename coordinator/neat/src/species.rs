@@ -96,7 +96,7 @@ pub fn speciate(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::neat::config::Preset;
+    use crate::config::Preset;
     use neatwalk_shared::{Activation, ConnectionGene, NodeId};
 
     fn genome(weight: f64) -> Genome {
