@@ -32,6 +32,7 @@
 
 use crate::episodes::Aggregate;
 use neatwalk_neat::{ConfigError, NeatConfig};
+use neatwalk_shared::TaskKind;
 use neatwalk_shared::biped::BipedConfig;
 use neatwalk_worker::registry::{self, TaskConfig};
 use serde::{Deserialize, Serialize};
@@ -136,6 +137,8 @@ pub const MAX_EPISODES: u32 = 1000;
 #[derive(Debug, Clone, PartialEq)]
 pub struct Experiment {
     pub experiment: ExperimentSection,
+    /// `experiment.task`, parsed.
+    pub kind: TaskKind,
     pub budget: Budget,
     pub neat: NeatConfig,
     pub task: TaskConfig,
@@ -299,14 +302,14 @@ impl Experiment {
                 format!("must be in [0, 1], got {}", evaluation.quantile),
             ));
         }
-        if !registry::TASKS.contains(&experiment.task.as_str()) {
-            return Err(ConfigError::new(
+        let kind = TaskKind::parse(&experiment.task).ok_or_else(|| {
+            ConfigError::new(
                 "experiment.task",
-                format!("unknown task {:?}; known: {}", experiment.task, registry::TASKS.join(", ")),
-            ));
-        }
+                format!("unknown task {:?}; known: {}", experiment.task, TaskKind::known()),
+            )
+        })?;
         let biped: Option<BipedConfig> = section(&table, "task")?;
-        let is_biped = experiment.task.starts_with("biped-");
+        let is_biped = kind.is_biped();
         let task = TaskConfig {
             output_activation: neat.output_activation,
             biped: if is_biped { Some(biped.unwrap_or_default()) } else { biped },
@@ -321,6 +324,7 @@ impl Experiment {
         })?;
         let mut parsed = Experiment {
             experiment,
+            kind,
             budget,
             neat,
             task,

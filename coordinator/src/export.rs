@@ -197,7 +197,7 @@ pub fn io_names(task: Option<&str>, genome: &Genome) -> (Vec<String>, Vec<String
     use neatwalk_shared::biped;
     let names = match task {
         // The genome's own input count says whether the run had the gait clock.
-        Some(t) if biped::TASK_NAMES.contains(&t) => {
+        Some(t) if neatwalk_shared::TaskKind::parse(t).is_some_and(neatwalk_shared::TaskKind::is_biped) => {
             Some((biped::input_names(genome.num_inputs as usize == biped::MAX_INPUTS), biped::output_names()))
         }
         Some(t) => {

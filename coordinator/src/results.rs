@@ -154,7 +154,7 @@ pub fn validate(
     generations: &[(GenerationRecord, BestRecord)],
 ) -> anyhow::Result<Option<Validation>> {
     let episodes = experiment.evaluation.validation_episodes;
-    let Some(objective) = neatwalk_worker::task::Objective::from_task_name(&experiment.experiment.task) else {
+    let Some(objective) = neatwalk_worker::task::Objective::of(experiment.kind) else {
         return Ok(None);
     };
     if episodes == 0 || generations.is_empty() {
@@ -199,7 +199,7 @@ pub const GENERALISATION_EPISODES: u64 = 100;
 /// the run's own conditions (`coordinator evaluate` with no `--set`, run locally).
 fn generalise(source: &str, genome: &neatwalk_shared::Genome) -> anyhow::Result<Option<Summary>> {
     let experiment = crate::experiment::Experiment::parse(source).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let Some(objective) = neatwalk_worker::task::Objective::from_task_name(&experiment.experiment.task) else {
+    let Some(objective) = neatwalk_worker::task::Objective::of(experiment.kind) else {
         return Ok(None);
     };
     let task = neatwalk_worker::task::BipedTask::new(objective, experiment.task.biped.clone().unwrap_or_default())?;
@@ -227,7 +227,7 @@ fn write_gaits(
     out: &Path,
 ) -> anyhow::Result<Vec<String>> {
     let experiment = crate::experiment::Experiment::parse(source).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let Some(objective) = neatwalk_worker::task::Objective::from_task_name(&experiment.experiment.task) else {
+    let Some(objective) = neatwalk_worker::task::Objective::of(experiment.kind) else {
         return Ok(Vec::new());
     };
     let task = neatwalk_worker::task::BipedTask::new(objective, experiment.task.biped.clone().unwrap_or_default())?;

@@ -29,9 +29,6 @@ use serde::{Deserialize, Serialize};
 /// The six actuated joints, in input and output order.
 pub const JOINT_NAMES: [&str; 6] = ["hip_r", "knee_r", "ankle_r", "hip_l", "knee_l", "ankle_l"];
 
-/// The biped task names.
-pub const TASK_NAMES: [&str; 3] = ["biped-stand", "biped-walk", "biped-walk-distance"];
-
 /// Largest URDF accepted (the built-in one is 3 KB).
 pub const MAX_URDF_BYTES: usize = 1 << 20;
 

@@ -28,4 +28,4 @@ pub use activation::Activation;
 pub use genome::{ConnectionGene, Genome, GenomeError, NetworkKind, NodeGene, NodeId, NodeKind};
 pub use innovation::InnovationRegistry;
 pub use phenotype::Network;
-pub use task::{Evaluation, Task};
+pub use task::{Evaluation, Task, TaskKind};

@@ -8,6 +8,56 @@ use crate::phenotype::Network;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
+/// Every task this build knows, named as experiment files and task specs name it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum TaskKind {
+    Xor,
+    /// Double pole balancing with velocities.
+    Dpv,
+    /// Double pole balancing without velocities.
+    Dpnv,
+    BipedStand,
+    BipedWalk,
+    BipedWalkDistance,
+}
+
+impl TaskKind {
+    pub const ALL: [TaskKind; 6] = [
+        TaskKind::Xor,
+        TaskKind::Dpv,
+        TaskKind::Dpnv,
+        TaskKind::BipedStand,
+        TaskKind::BipedWalk,
+        TaskKind::BipedWalkDistance,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            TaskKind::Xor => "xor",
+            TaskKind::Dpv => "dpv",
+            TaskKind::Dpnv => "dpnv",
+            TaskKind::BipedStand => "biped-stand",
+            TaskKind::BipedWalk => "biped-walk",
+            TaskKind::BipedWalkDistance => "biped-walk-distance",
+        }
+    }
+
+    /// The task of a name; `None` for a name this build does not know.
+    pub fn parse(name: &str) -> Option<TaskKind> {
+        TaskKind::ALL.into_iter().find(|t| t.name() == name)
+    }
+
+    /// Whether the task simulates the biped (and takes `[task]` settings).
+    pub fn is_biped(self) -> bool {
+        matches!(self, TaskKind::BipedStand | TaskKind::BipedWalk | TaskKind::BipedWalkDistance)
+    }
+
+    /// Every name, for error messages: `xor, dpv, ...`.
+    pub fn known() -> String {
+        TaskKind::ALL.map(TaskKind::name).join(", ")
+    }
+}
+
 /// The outcome of one evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Evaluation {
@@ -53,5 +103,20 @@ pub trait Task: Send + Sync {
     /// trusts the evaluation.
     fn verify_solution(&self, _network: &mut Network, evaluation: &Evaluation) -> Evaluation {
         evaluation.clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::TaskKind;
+
+    #[test]
+    fn every_task_parses_back_from_its_name() {
+        for t in TaskKind::ALL {
+            assert_eq!(TaskKind::parse(t.name()), Some(t));
+            assert_eq!(t.is_biped(), t.name().starts_with("biped-"), "{t:?}");
+        }
+        assert_eq!(TaskKind::parse("juggle"), None);
+        assert_eq!(TaskKind::known(), "xor, dpv, dpnv, biped-stand, biped-walk, biped-walk-distance");
     }
 }

@@ -121,7 +121,7 @@ async fn session(options: &WorkerOptions, mut shutdown: watch::Receiver<bool>) -
     let (tx, rx) = mpsc::channel::<v1::WorkerMessage>(64);
     tx.send(message(worker_message::Message::Hello(v1::Hello {
         worker_id: options.name.clone(),
-        tasks: registry::TASKS.iter().map(|t| t.to_string()).collect(),
+        tasks: neatwalk_shared::TaskKind::ALL.map(|t| t.name().to_string()).to_vec(),
         build: format!(
             "neatwalk {} ({})",
             env!("CARGO_PKG_VERSION"),

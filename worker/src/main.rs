@@ -56,8 +56,9 @@ fn replay(genome: &PathBuf, experiment: &PathBuf, out: &PathBuf, seed: u64) -> a
         .and_then(|e| e.get("task"))
         .and_then(|t| t.as_str())
         .context("experiment.task missing")?;
-    let objective =
-        Objective::from_task_name(task).with_context(|| format!("replays are for biped tasks, not {task:?}"))?;
+    let objective = neatwalk_shared::TaskKind::parse(task)
+        .and_then(Objective::of)
+        .with_context(|| format!("replays are for biped tasks, not {task:?}"))?;
     let config = match exp.get("task") {
         Some(t) => t.clone().try_into().map_err(|e: toml::de::Error| anyhow::anyhow!("task: {}", e.message()))?,
         None => Default::default(),

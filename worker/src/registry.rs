@@ -8,11 +8,8 @@ use crate::task::{BipedTask, Objective};
 use neatwalk_shared::biped::{self, BipedConfig};
 use neatwalk_shared::double_pole::DoublePole;
 use neatwalk_shared::xor::Xor;
-use neatwalk_shared::{Activation, Task};
+use neatwalk_shared::{Activation, Task, TaskKind};
 use serde::{Deserialize, Serialize};
-
-/// Every task name this build serves.
-pub const TASKS: [&str; 6] = ["xor", "dpv", "dpnv", "biped-stand", "biped-walk", "biped-walk-distance"];
 
 /// What a worker needs to build a task.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -28,32 +25,32 @@ pub struct TaskConfig {
 /// Builds a task by name.
 pub fn build_task(name: &str, config: &TaskConfig) -> Result<Box<dyn Task>, String> {
     let a = config.output_activation;
-    if let Some(objective) = Objective::from_task_name(name) {
+    let kind = TaskKind::parse(name)
+        .ok_or_else(|| format!("experiment.task: unknown task {name:?}; known: {}", TaskKind::known()))?;
+    if let Some(objective) = Objective::of(kind) {
         let biped = config.biped.clone().unwrap_or_default();
         return BipedTask::new(objective, biped).map(|t| Box::new(t) as Box<dyn Task>).map_err(|e| e.to_string());
     }
     if config.biped.is_some() {
         return Err(format!("task: task {name:?} takes no [task] settings"));
     }
-    match name {
-        "xor" => Ok(Box::new(Xor { output_activation: a })),
-        "dpv" => Ok(Box::new(DoublePole { velocities: true, output_activation: a })),
-        "dpnv" => Ok(Box::new(DoublePole { velocities: false, output_activation: a })),
-        _ => Err(format!("experiment.task: unknown task {name:?}; known: {}", TASKS.join(", "))),
-    }
+    Ok(match kind {
+        TaskKind::Dpv => Box::new(DoublePole { velocities: true, output_activation: a }),
+        TaskKind::Dpnv => Box::new(DoublePole { velocities: false, output_activation: a }),
+        _ => Box::new(Xor { output_activation: a }),
+    })
 }
 
 /// Input and output counts of a task under its config, without building it.
 pub fn task_shape(name: &str, config: &TaskConfig) -> Option<(u32, u32)> {
-    match name {
-        "xor" => Some((3, 1)),
-        "dpv" => Some((7, 1)),
-        "dpnv" => Some((4, 1)),
-        n if Objective::from_task_name(n).is_some() => {
-            Some((config.biped.as_ref().map_or(biped::BODY_INPUTS, BipedConfig::inputs) as u32, 6))
+    Some(match TaskKind::parse(name)? {
+        TaskKind::Xor => (3, 1),
+        TaskKind::Dpv => (7, 1),
+        TaskKind::Dpnv => (4, 1),
+        TaskKind::BipedStand | TaskKind::BipedWalk | TaskKind::BipedWalkDistance => {
+            (config.biped.as_ref().map_or(biped::BODY_INPUTS, BipedConfig::inputs) as u32, 6)
         }
-        _ => None,
-    }
+    })
 }
 
 /// The determinism domain of this build: results of one experiment must all come from
@@ -74,7 +71,7 @@ mod tests {
     #[test]
     fn every_task_builds_and_has_its_shape() {
         let c = TaskConfig { output_activation: Activation::TwoTanh, biped: None };
-        for name in TASKS {
+        for name in TaskKind::ALL.map(TaskKind::name) {
             let t = build_task(name, &c).unwrap();
             let (i, o) = task_shape(name, &c).unwrap();
             assert_eq!((t.input_names().len() as u32, t.output_names().len() as u32), (i, o), "{name}");

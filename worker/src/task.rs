@@ -7,7 +7,7 @@ use crate::fitness;
 use crate::robot::{RobotError, RobotModel};
 use crate::sim::BipedSim;
 use neatwalk_shared::biped::{self, BipedConfig};
-use neatwalk_shared::{Evaluation, Network, Task};
+use neatwalk_shared::{Evaluation, Network, Task, TaskKind};
 
 pub use crate::fitness::WALK_MAX_MEAN_PITCH;
 
@@ -20,22 +20,27 @@ pub enum Objective {
 }
 
 impl Objective {
-    /// The objective of a task name, if it is a biped task.
-    pub fn from_task_name(name: &str) -> Option<Objective> {
-        match name {
-            "biped-stand" => Some(Objective::Stand),
-            "biped-walk" => Some(Objective::Walk),
-            "biped-walk-distance" => Some(Objective::WalkDistance),
-            _ => None,
+    /// The objective of a task, if it is a biped task.
+    pub fn of(task: TaskKind) -> Option<Objective> {
+        match task {
+            TaskKind::BipedStand => Some(Objective::Stand),
+            TaskKind::BipedWalk => Some(Objective::Walk),
+            TaskKind::BipedWalkDistance => Some(Objective::WalkDistance),
+            TaskKind::Xor | TaskKind::Dpv | TaskKind::Dpnv => None,
+        }
+    }
+
+    /// The task this objective scores.
+    pub fn task(self) -> TaskKind {
+        match self {
+            Objective::Stand => TaskKind::BipedStand,
+            Objective::Walk => TaskKind::BipedWalk,
+            Objective::WalkDistance => TaskKind::BipedWalkDistance,
         }
     }
 
     fn name(self) -> &'static str {
-        match self {
-            Objective::Stand => "biped-stand",
-            Objective::Walk => "biped-walk",
-            Objective::WalkDistance => "biped-walk-distance",
-        }
+        self.task().name()
     }
 }
 
