@@ -2,11 +2,11 @@
 //! own overhead per generation.
 
 use crate::local::evaluate_generation;
+pub use neatwalk_eval::bench::median;
+use neatwalk_eval::double_pole::DoublePole;
+use neatwalk_eval::xor::Xor;
 use neatwalk_neat::{NeatConfig, Population, Preset};
-use neatwalk_shared::double_pole::DoublePole;
-use neatwalk_shared::xor::Xor;
 use neatwalk_shared::{Activation, Network, Task};
-pub use neatwalk_worker::bench::median;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
@@ -212,7 +212,7 @@ pub fn engine_overhead(config: &NeatConfig, seed: u64) -> serde_json::Value {
 /// input sequence; medians of `repeats` timings of `activations` calls each.
 pub fn export_speed(hidden: u32, activations: u64, repeats: usize) -> anyhow::Result<serde_json::Value> {
     use anyhow::Context;
-    let genome = neatwalk_worker::bench::evolved_sized_genome(hidden, 1);
+    let genome = neatwalk_eval::bench::evolved_sized_genome(hidden, 1);
     let names: Vec<String> = (0..15).map(|i| format!("input {i}")).collect();
     let outs: Vec<String> = (0..6).map(|i| format!("output {i}")).collect();
     let code =

@@ -31,10 +31,10 @@
 //! Parsing is strict: every error names its key.
 
 use crate::episodes::Aggregate;
+use neatwalk_eval::registry::{self, TaskConfig};
 use neatwalk_neat::{ConfigError, NeatConfig};
 use neatwalk_shared::TaskKind;
 use neatwalk_shared::biped::BipedConfig;
-use neatwalk_worker::registry::{self, TaskConfig};
 use serde::{Deserialize, Serialize};
 
 /// Longest experiment name: names are listed by `ListExperiments`, whose reply must fit
@@ -215,7 +215,7 @@ pub fn with_urdf_inlined(source: &str, from: UrdfSource<'_>) -> Result<String, C
             base.join(relative)
         }
     };
-    let text = neatwalk_worker::task::read_urdf(&full).map_err(|e| ConfigError::new("task.urdf", e.problem()))?;
+    let text = neatwalk_eval::task::read_urdf(&full).map_err(|e| ConfigError::new("task.urdf", e.problem()))?;
     task.insert("urdf_text".into(), toml::Value::String(text));
     Ok(toml::to_string(&table).expect("a TOML table serialises"))
 }

@@ -201,8 +201,8 @@ pub fn io_names(task: Option<&str>, genome: &Genome) -> (Vec<String>, Vec<String
             Some((biped::input_names(genome.num_inputs as usize == biped::MAX_INPUTS), biped::output_names()))
         }
         Some(t) => {
-            let config = neatwalk_worker::registry::TaskConfig { output_activation: Activation::TwoTanh, biped: None };
-            neatwalk_worker::registry::build_task(t, &config).ok().map(|t| (t.input_names(), t.output_names()))
+            let config = neatwalk_eval::registry::TaskConfig { output_activation: Activation::TwoTanh, biped: None };
+            neatwalk_eval::registry::build_task(t, &config).ok().map(|t| (t.input_names(), t.output_names()))
         }
         None => None,
     };

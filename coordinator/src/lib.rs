@@ -1,6 +1,9 @@
-//! The coordinator: it owns the population. The NEAT engine it drives is a crate of its
-//! own below it, `neatwalk-neat` (`coordinator/neat`: pure and synchronous, it depends on
-//! `neatwalk-shared` only).
+//! The coordinator: it owns the population. Below it, each a crate of its own:
+//! `neatwalk-neat` (`coordinator/neat`), the NEAT engine, pure and synchronous;
+//! `neatwalk-eval` (`worker/eval`), evaluation without a process, for the results
+//! folder's validation and generalisation episodes and the benches; `neatwalk-render`
+//! (`shared/render`), every chart, drawing and replay of the report. It links the worker
+//! process (`neatwalk-worker`) only for the embedded mode: local workers over loopback.
 //!
 //! | module | concept |
 //! |---|---|
@@ -14,7 +17,6 @@
 //! | [`core`] | the coordinator's state machine (runs, jobs, leases, workers, the bench): events in, effects out, no I/O |
 //! | [`rpc`] | the gRPC services around the core, its effect executor, the start-up loader |
 //! | [`export`] | an evolved network as a dependency-free C99 or Rust function |
-//! | [`plot`] | hand-written SVG charts that carry their data, PNG line charts, network drawings |
 //! | [`results`] | the results folder written from the store |
 //! | [`cli`] | the client commands and the embedded default (`coordinator run`) |
 //! | [`server`] | the gRPC server: services, health, reflection, tokens, TLS |
@@ -33,7 +35,6 @@ pub mod export;
 pub mod generalisation;
 pub mod local;
 pub mod metrics;
-pub mod plot;
 pub mod records;
 pub mod results;
 pub mod rpc;

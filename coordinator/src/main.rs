@@ -191,7 +191,7 @@ async fn shutdown_signal() {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    neatwalk_worker::logging::init("info");
+    neatwalk_shared::logging::init("info");
     let cli = Cli::parse();
     let token = || cli.token.clone().context("a client token is needed: --token or NEATWALK_CLIENT_TOKEN");
     let addr = cli.addr.clone().unwrap_or_else(|| "http://127.0.0.1:50051".to_string());

@@ -50,7 +50,7 @@ pub fn write(
     let rows: Vec<StatsRow> = generations.iter().map(|(s, _)| StatsRow::from(s)).collect();
     StatsRow::write_all(&out.join("stats.csv"), &rows)?;
     let stats: Vec<&GenerationRecord> = generations.iter().map(|(s, _)| s).collect();
-    let curve = |name, colour, f: fn(&GenerationRecord) -> f64| crate::plot::Series {
+    let curve = |name, colour, f: fn(&GenerationRecord) -> f64| neatwalk_render::plot::Series {
         name,
         colour,
         values: stats.iter().map(|s| f(s)).collect(),
@@ -67,12 +67,15 @@ pub fn write(
         curve("mean", "#2471a3", |s| s.mean_fitness),
         curve("min", "#7f8c8d", |s| s.min_fitness),
     ];
-    let chart = crate::plot::line_chart(&title, "fitness", &curves);
-    std::fs::write(out.join("fitness.png"), crate::plot::line_chart_png(&title, "fitness", &curves))?;
+    let chart = neatwalk_render::plot::line_chart(&title, "fitness", &curves);
+    std::fs::write(out.join("fitness.png"), neatwalk_render::plot::line_chart_png(&title, "fitness", &curves))?;
     std::fs::write(out.join("fitness.svg"), chart)?;
     let species: Vec<Vec<(u64, u32)>> =
         stats.iter().map(|s| s.species_ids.iter().copied().zip(s.species_sizes.iter().copied()).collect()).collect();
-    std::fs::write(out.join("species.svg"), crate::plot::species_stack(&format!("{heading}: species"), &species))?;
+    std::fs::write(
+        out.join("species.svg"),
+        neatwalk_render::plot::species_stack(&format!("{heading}: species"), &species),
+    )?;
     if let Some((_, state)) = store.last_state(experiment_id)? {
         let p = neatwalk_neat::Population::from_json(&state).context("the stored engine state is corrupt")?;
         let genomes: Vec<_> = p.members().iter().map(|m| &m.genome).collect();
@@ -86,7 +89,7 @@ pub fn write(
     if let Some(b) = best_overall {
         std::fs::write(out.join("best.json"), serde_json::to_string_pretty(b)?)?;
         let (inputs, outputs) = crate::export::io_names(Some(&b.task), &b.genome);
-        std::fs::write(out.join("network.svg"), crate::plot::network(&b.genome, &inputs, &outputs))?;
+        std::fs::write(out.join("network.svg"), neatwalk_render::plot::network(&b.genome, &inputs, &outputs))?;
     }
     let count = generations.len() as u64;
     let chosen = gif_generations.map_or_else(|| gait_generations(count), <[u64]>::to_vec);
@@ -154,13 +157,13 @@ pub fn validate(
     generations: &[(GenerationRecord, BestRecord)],
 ) -> anyhow::Result<Option<Validation>> {
     let episodes = experiment.evaluation.validation_episodes;
-    let Some(objective) = neatwalk_worker::task::Objective::of(experiment.kind) else {
+    let Some(objective) = neatwalk_eval::task::Objective::of(experiment.kind) else {
         return Ok(None);
     };
     if episodes == 0 || generations.is_empty() {
         return Ok(None);
     }
-    let task = neatwalk_worker::task::BipedTask::new(objective, experiment.task.biped.clone().unwrap_or_default())?;
+    let task = neatwalk_eval::task::BipedTask::new(objective, experiment.task.biped.clone().unwrap_or_default())?;
     let seeds: Vec<u64> = (0..u64::from(episodes))
         .map(|k| neatwalk_shared::seed::validation_seed(experiment.experiment.seed, k))
         .collect();
@@ -199,10 +202,10 @@ pub const GENERALISATION_EPISODES: u64 = 100;
 /// the run's own conditions (`coordinator evaluate` with no `--set`, run locally).
 fn generalise(source: &str, genome: &neatwalk_shared::Genome) -> anyhow::Result<Option<Summary>> {
     let experiment = crate::experiment::Experiment::parse(source).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let Some(objective) = neatwalk_worker::task::Objective::of(experiment.kind) else {
+    let Some(objective) = neatwalk_eval::task::Objective::of(experiment.kind) else {
         return Ok(None);
     };
-    let task = neatwalk_worker::task::BipedTask::new(objective, experiment.task.biped.clone().unwrap_or_default())?;
+    let task = neatwalk_eval::task::BipedTask::new(objective, experiment.task.biped.clone().unwrap_or_default())?;
     let seeds: Vec<u64> = (0..GENERALISATION_EPISODES).map(neatwalk_shared::seed::test_seed).collect();
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     Ok(Some(crate::generalisation::summarise(&crate::local::evaluate_episodes(&task, genome, &seeds, threads))))
@@ -227,10 +230,10 @@ fn write_gaits(
     out: &Path,
 ) -> anyhow::Result<Vec<String>> {
     let experiment = crate::experiment::Experiment::parse(source).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let Some(objective) = neatwalk_worker::task::Objective::of(experiment.kind) else {
+    let Some(objective) = neatwalk_eval::task::Objective::of(experiment.kind) else {
         return Ok(Vec::new());
     };
-    let task = neatwalk_worker::task::BipedTask::new(objective, experiment.task.biped.clone().unwrap_or_default())?;
+    let task = neatwalk_eval::task::BipedTask::new(objective, experiment.task.biped.clone().unwrap_or_default())?;
     let every = (task.sim().config().physics_hz / 25.0).round().max(1.0) as u32;
     let mut names = Vec::new();
     for &g in chosen {
@@ -238,10 +241,10 @@ fn write_gaits(
         let mut net = neatwalk_shared::Network::compile(&best.genome)?;
         // Episode 0 of the genome: the episode every run has.
         let seed = experiment.evaluation.episode_seed(experiment.experiment.seed, g, best.genome_id, 0);
-        let options = neatwalk_worker::episode::EpisodeOptions { frame_every: Some(every), ..Default::default() };
+        let options = neatwalk_eval::episode::EpisodeOptions { frame_every: Some(every), ..Default::default() };
         let trajectory = task.episode(&mut net, seed, options);
         let name = format!("gait-gen-{g:04}.gif");
-        neatwalk_worker::replay::write_gif(&trajectory, task.sim().robot(), std::fs::File::create(out.join(&name))?)?;
+        neatwalk_render::replay::write_gif(&trajectory, task.sim().robot(), std::fs::File::create(out.join(&name))?)?;
         names.push(name);
     }
     Ok(names)
@@ -422,16 +425,16 @@ pub fn read_curve(dir: &Path) -> anyhow::Result<RunCurve> {
 pub fn compare(dirs: &[std::path::PathBuf], threshold: Option<f64>, out: &Path) -> anyhow::Result<String> {
     let curves: Vec<RunCurve> = dirs.iter().map(|d| read_curve(d)).collect::<anyhow::Result<_>>()?;
     let palette = ["#c0392b", "#2471a3", "#27ae60", "#8e44ad", "#d35400", "#16a085", "#7f8c8d", "#f1c40f"];
-    let series: Vec<crate::plot::Series> = curves
+    let series: Vec<neatwalk_render::plot::Series> = curves
         .iter()
         .enumerate()
-        .map(|(i, c)| crate::plot::Series {
+        .map(|(i, c)| neatwalk_render::plot::Series {
             name: &c.name,
             colour: palette[i % palette.len()],
             values: c.max_fitness.clone(),
         })
         .collect();
-    std::fs::write(out, crate::plot::line_chart("best fitness per generation", "best fitness", &series))?;
+    std::fs::write(out, neatwalk_render::plot::line_chart("best fitness per generation", "best fitness", &series))?;
     let mut table = format!(
         "{:<32} {:>6} {:>12} {:>12} {:>8} {:>8} {:>8}\n",
         "run", "gens", "final best", "reached at", "hidden", "conns", "wall s"

@@ -75,7 +75,7 @@ pub async fn serve(
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let store = Store::open(&options.data_dir)?;
-    let domain = neatwalk_worker::registry::determinism_domain();
+    let domain = neatwalk_eval::registry::determinism_domain();
     let coordinator = Coordinator::open(store, domain, options.lease, &options.data_dir)?;
     // The ticker stops with the server.
     // Dropped when the server ends, which ends the ticker and the metrics listener.

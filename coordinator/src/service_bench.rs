@@ -49,7 +49,7 @@ pub async fn dispatch(population: usize, generations: u64) -> anyhow::Result<(f6
     let mut config = NeatConfig::preset(Preset::Canonical);
     config.population_size = population;
     let p = Population::new(config, 3, 1, 1);
-    let task = neatwalk_shared::xor::Xor { output_activation: neatwalk_shared::Activation::SteepSigmoid };
+    let task = neatwalk_eval::xor::Xor { output_activation: neatwalk_shared::Activation::SteepSigmoid };
     let start = Instant::now();
     let n = evaluate_pending(&p, &task, threads).len();
     let local_us = start.elapsed().as_secs_f64() * 1e6 / n as f64;
@@ -72,7 +72,7 @@ fn xor_hello(name: &str) -> v1::WorkerMessage {
         message: Some(v1::worker_message::Message::Hello(v1::Hello {
             worker_id: name.to_string(),
             tasks: vec!["xor".into()],
-            determinism_domain: neatwalk_worker::registry::determinism_domain(),
+            determinism_domain: neatwalk_eval::registry::determinism_domain(),
             slots: 1,
             ..Default::default()
         })),
@@ -185,7 +185,7 @@ pub async fn busy_streams(
         let mut inbound = client.work(request).await?.into_inner();
         let (answered, used) = (answered.clone(), used.clone());
         tasks.push(tokio::spawn(async move {
-            let xor = neatwalk_shared::xor::Xor { output_activation: neatwalk_shared::Activation::SteepSigmoid };
+            let xor = neatwalk_eval::xor::Xor { output_activation: neatwalk_shared::Activation::SteepSigmoid };
             let mut first = true;
             while let Ok(Some(msg)) = inbound.message().await {
                 let Some(v1::coordinator_message::Message::Assignment(a)) = msg.message else { continue };

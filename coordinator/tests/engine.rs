@@ -2,10 +2,10 @@
 //! reproduction, determinism and exact resume, and a short XOR run that solves.
 
 use neatwalk_coordinator::local::evaluate_generation;
+use neatwalk_eval::xor::Xor;
 use neatwalk_neat::config::{FitnessDirection, ReproductionScheme};
 use neatwalk_neat::distance::distance;
 use neatwalk_neat::{EngineError, NeatConfig, Population, Preset, TellError};
-use neatwalk_shared::xor::Xor;
 use neatwalk_shared::{Activation, Genome, Network, NetworkKind, seed::splitmix64};
 use proptest::prelude::*;
 use std::collections::BTreeMap;

@@ -1,8 +1,8 @@
 //! The exported C and Rust controllers compute what the phenotype computes.
 
 use neatwalk_coordinator::export::{to_c, to_rust};
+use neatwalk_eval::bench::evolved_sized_genome;
 use neatwalk_shared::{Activation, ConnectionGene, Genome, Network, NetworkKind, NodeId, NodeKind};
-use neatwalk_worker::bench::evolved_sized_genome;
 use std::io::Write;
 use std::process::{Command, Stdio};
 

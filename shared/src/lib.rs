@@ -1,7 +1,7 @@
 //! What the coordinator and the workers agree on.
 //!
-//! Everything here is pure, synchronous and deterministic: no I/O, no threads, no
-//! physics. Both sides of the wire depend on this crate; it depends on neither.
+//! Everything here but [`logging`] is pure, synchronous and deterministic: no I/O, no
+//! threads, no physics. Both sides of the wire depend on this crate; it depends on neither.
 //!
 //! | module | concept |
 //! |---|---|
@@ -11,18 +11,17 @@
 //! | [`phenotype`] | a genome compiled once into a flat, allocation-free evaluator (feed-forward or recurrent) |
 //! | [`seed`] | portable seed derivation: (experiment seed, generation, genome id) -> episode seed |
 //! | [`task`] | the task trait every evaluator implements, and its result type |
-//! | [`xor`], [`double_pole`] | the NEAT validation tasks of the 2002 paper |
 //! | [`biped`] | the biped's controller interface (15 inputs, 17 with the gait clock; 6 outputs) and task config |
+//! | [`logging`] | the `tracing` set-up every binary shares (the one piece of process set-up here) |
 
 pub mod activation;
 pub mod biped;
-pub mod double_pole;
 pub mod genome;
 pub mod innovation;
+pub mod logging;
 pub mod phenotype;
 pub mod seed;
 pub mod task;
-pub mod xor;
 
 pub use activation::Activation;
 pub use genome::{ConnectionGene, Genome, GenomeError, NetworkKind, NodeGene, NodeId, NodeKind};

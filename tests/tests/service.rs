@@ -302,9 +302,9 @@ fn nan_unknown_leases_and_duplicates_from_a_worker_are_handled() {
         // a result for a lease that does not exist, and answers its second lease twice.
         let (tx, mut inbound) = connect_xor_worker(c.addr(), "bad").await;
         let send = |m| v1::WorkerMessage { message: Some(m) };
-        let task = neatwalk_worker::registry::build_task(
+        let task = neatwalk_eval::registry::build_task(
             "xor",
-            &neatwalk_worker::registry::TaskConfig {
+            &neatwalk_eval::registry::TaskConfig {
                 output_activation: neatwalk_shared::Activation::SteepSigmoid,
                 biped: None,
             },
@@ -360,7 +360,7 @@ async fn connect_xor_worker(
     tx.send(send(v1::worker_message::Message::Hello(v1::Hello {
         worker_id: name.into(),
         tasks: vec!["xor".into()],
-        determinism_domain: neatwalk_worker::registry::determinism_domain(),
+        determinism_domain: neatwalk_eval::registry::determinism_domain(),
         slots: 1,
         ..Default::default()
     })))

@@ -5,7 +5,7 @@
 //! nothing else. A malformed genome or a panicking evaluation becomes a failure for that
 //! genome; the worker lives on.
 
-use crate::registry::{self, TaskConfig};
+use neatwalk_eval::registry::{self, TaskConfig};
 use neatwalk_proto::genome_from_proto;
 use neatwalk_proto::v1::{self, coordinator_message, worker_message, worker_service_client::WorkerServiceClient};
 use neatwalk_shared::{Network, Task};

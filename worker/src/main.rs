@@ -2,10 +2,10 @@
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
+use neatwalk_eval::episode::EpisodeOptions;
+use neatwalk_eval::task::{BipedTask, Objective};
 use neatwalk_shared::{Genome, Network};
 use neatwalk_worker::client::{WorkerOptions, run};
-use neatwalk_worker::episode::EpisodeOptions;
-use neatwalk_worker::task::{BipedTask, Objective};
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -34,7 +34,7 @@ enum Command {
         /// A genome file the engine writes (`best/gen-NNNN.json`, `best.json`), or a bare genome.
         #[arg(long)]
         genome: PathBuf,
-        /// The experiment file (its task and [task] settings).
+        /// The experiment file (its task and `[task]` settings).
         #[arg(long)]
         experiment: PathBuf,
         #[arg(long, default_value = "replay.gif")]
@@ -68,14 +68,14 @@ fn replay(genome: &PathBuf, experiment: &PathBuf, out: &PathBuf, seed: u64) -> a
     let every = (task.sim().config().physics_hz / 25.0).round().max(1.0) as u32;
     let t = task.episode(&mut net, seed, EpisodeOptions { frame_every: Some(every), ..Default::default() });
     let e = task.score(&t);
-    let frames = neatwalk_worker::replay::write_gif(&t, task.sim().robot(), std::fs::File::create(out)?)?;
+    let frames = neatwalk_render::replay::write_gif(&t, task.sim().robot(), std::fs::File::create(out)?)?;
     println!("{} frames, fitness {:.3}, distance {:.2} m, fell {}", frames, e.fitness, e.metrics["distance"], t.fell);
     Ok(())
 }
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    neatwalk_worker::logging::init("info");
+    neatwalk_shared::logging::init("info");
     let cli = Cli::parse();
     if let Some(Command::Replay { genome, experiment, out, seed }) = &cli.command {
         return replay(genome, experiment, out, *seed);

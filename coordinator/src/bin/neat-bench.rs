@@ -37,7 +37,7 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    neatwalk_worker::logging::init("warn");
+    neatwalk_shared::logging::init("warn");
     let preset = match args.preset.as_str() {
         "reference" => Preset::Reference,
         "canonical" => Preset::Canonical,

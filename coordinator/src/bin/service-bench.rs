@@ -7,7 +7,7 @@ use neatwalk_coordinator::service_bench;
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    neatwalk_worker::logging::init("warn");
+    neatwalk_shared::logging::init("warn");
     if std::env::args().nth(1).as_deref() == Some("busy") {
         // The busy-streams measurement alone (for profiling it).
         let busy = service_bench::busy_streams(1000, std::time::Duration::from_millis(20), 20_000, 6).await?;

@@ -33,7 +33,7 @@ enum Policy {
 /// The honest answer to a job: XOR's fitness, plus a seed-dependent part when `noisy`,
 /// so that episodes differ.
 fn honest(job: &Job, noisy: bool) -> Evaluation {
-    let task = neatwalk_shared::xor::Xor { output_activation: neatwalk_shared::Activation::SteepSigmoid };
+    let task = neatwalk_eval::xor::Xor { output_activation: neatwalk_shared::Activation::SteepSigmoid };
     let mut net = Network::compile(&job.genome).unwrap();
     let mut e = task.evaluate(&mut net, job.seed);
     if noisy {
@@ -235,7 +235,7 @@ impl Harness {
 /// The run the engine makes on its own, without any worker.
 fn engine_outcome(experiment: &Experiment) -> Vec<(u64, u64, u64)> {
     let mut p: Population = experiment.first_population();
-    let task = neatwalk_shared::xor::Xor { output_activation: neatwalk_shared::Activation::SteepSigmoid };
+    let task = neatwalk_eval::xor::Xor { output_activation: neatwalk_shared::Activation::SteepSigmoid };
     let mut out = Vec::new();
     for _ in 0..experiment.budget.generations.unwrap() {
         crate::local::evaluate_generation(&mut p, &task, 1);

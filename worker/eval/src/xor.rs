@@ -5,9 +5,9 @@
 //! `(4 - sum |out - target|)^2`, 16 at best; solved when every output is on the right
 //! side of 0.5.
 
-use crate::activation::Activation;
-use crate::phenotype::Network;
-use crate::task::{Evaluation, Task};
+use neatwalk_shared::activation::Activation;
+use neatwalk_shared::phenotype::Network;
+use neatwalk_shared::task::{Evaluation, Task};
 
 /// The XOR task.
 #[derive(Debug, Clone)]
@@ -50,7 +50,7 @@ impl Task for Xor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::genome::{ConnectionGene, Genome, NodeGene, NodeId, NodeKind};
+    use neatwalk_shared::genome::{ConnectionGene, Genome, NodeGene, NodeId, NodeKind};
 
     const XOR: Xor = Xor { output_activation: Activation::SteepSigmoid };
 

@@ -7,9 +7,9 @@
 //! The single output, read on [0, 1] (rescaled from the output activation's range), is
 //! the force `(out - 0.5) * 20` N.
 
-use crate::activation::Activation;
-use crate::phenotype::Network;
-use crate::task::{Evaluation, Task};
+use neatwalk_shared::activation::Activation;
+use neatwalk_shared::phenotype::Network;
+use neatwalk_shared::task::{Evaluation, Task};
 
 const GRAVITY: f64 = -9.8;
 const MASS_CART: f64 = 1.0;
@@ -209,7 +209,7 @@ impl Task for DoublePole {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::genome::Genome;
+    use neatwalk_shared::genome::Genome;
 
     const DPV: DoublePole = DoublePole { velocities: true, output_activation: Activation::SteepSigmoid };
     const DPNV: DoublePole = DoublePole { velocities: false, output_activation: Activation::SteepSigmoid };

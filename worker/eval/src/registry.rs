@@ -4,10 +4,10 @@
 //! table (`BipedConfig`). The coordinator builds each submitted task once with the same
 //! function, so an unknown task or a bad config is refused at submit, not at evaluation.
 
+use crate::double_pole::DoublePole;
 use crate::task::{BipedTask, Objective};
+use crate::xor::Xor;
 use neatwalk_shared::biped::{self, BipedConfig};
-use neatwalk_shared::double_pole::DoublePole;
-use neatwalk_shared::xor::Xor;
 use neatwalk_shared::{Activation, Task, TaskKind};
 use serde::{Deserialize, Serialize};
 

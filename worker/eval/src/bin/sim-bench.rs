@@ -27,5 +27,5 @@ fn main() {
     if let Some(it) = args.iterations {
         config.solver_iterations = it;
     }
-    println!("{}", neatwalk_worker::bench::run(&config, args.episodes));
+    println!("{}", neatwalk_eval::bench::run(&config, args.episodes));
 }

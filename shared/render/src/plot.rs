@@ -160,7 +160,7 @@ fn rgb(colour: &str) -> [u8; 3] {
 
 /// The same chart as [`line_chart`], same layout and colours, as PNG bytes.
 pub fn line_chart_png(title: &str, y_label: &str, series: &[Series]) -> Vec<u8> {
-    use neatwalk_worker::raster::{CHAR_WIDTH, Raster};
+    use crate::raster::{CHAR_WIDTH, Raster};
     const GRID: u8 = 1;
     const FRAME: u8 = 2;
     const TEXT: u8 = 3;
@@ -550,7 +550,7 @@ mod tests {
 
     #[test]
     fn the_network_drawing_has_every_node_and_gene() {
-        let g = neatwalk_worker::bench::evolved_sized_genome(5, 1);
+        let g = neatwalk_eval::bench::evolved_sized_genome(5, 1);
         let names = neatwalk_shared::biped::input_names(false);
         let svg = network(&g, &names, &neatwalk_shared::biped::output_names());
         assert_eq!(svg.matches("class=\"node\"").count(), g.nodes.len());
@@ -561,7 +561,7 @@ mod tests {
     #[test]
     fn recurrent_genes_are_drawn_as_arrowed_arcs_and_do_not_move_the_columns() {
         use neatwalk_shared::{ConnectionGene, NetworkKind, NodeId};
-        let ff = neatwalk_worker::bench::evolved_sized_genome(5, 1);
+        let ff = neatwalk_eval::bench::evolved_sized_genome(5, 1);
         let names = neatwalk_shared::biped::input_names(false);
         let outputs = neatwalk_shared::biped::output_names();
         let mut g = ff.clone();

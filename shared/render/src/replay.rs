@@ -1,10 +1,10 @@
 //! Replays: an episode's link poses drawn as an animated GIF of the side view, the camera
 //! following the torso, with time and distance written in the corner.
 
-use crate::episode::Trajectory;
 use crate::raster::Raster;
-use crate::robot::RobotModel;
-use crate::sim::corners;
+use neatwalk_eval::episode::Trajectory;
+use neatwalk_eval::robot::RobotModel;
+use neatwalk_eval::sim::corners;
 use std::io::Write;
 
 /// Image width (px).

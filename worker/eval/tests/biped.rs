@@ -1,14 +1,13 @@
-//! The biped through the worker's public API: standing, falling, determinism, replays.
+//! The biped through the evaluation library's public API: standing, falling, determinism, ground.
 
+use neatwalk_eval::bench::evolved_sized_genome;
+use neatwalk_eval::controller::HoldController;
+use neatwalk_eval::episode::{EpisodeOptions, Trajectory, run_episode};
+use neatwalk_eval::robot::RobotModel;
+use neatwalk_eval::sim::BipedSim;
+use neatwalk_eval::task::{BipedTask, Objective};
 use neatwalk_shared::biped::BipedConfig;
 use neatwalk_shared::{Network, Task};
-use neatwalk_worker::bench::evolved_sized_genome;
-use neatwalk_worker::controller::HoldController;
-use neatwalk_worker::episode::{EpisodeOptions, Trajectory, run_episode};
-use neatwalk_worker::replay::write_gif;
-use neatwalk_worker::robot::RobotModel;
-use neatwalk_worker::sim::BipedSim;
-use neatwalk_worker::task::{BipedTask, Objective};
 use std::hash::{Hash, Hasher};
 
 fn sim(config: BipedConfig) -> BipedSim {
@@ -94,38 +93,10 @@ fn a_bad_task_config_is_refused_with_its_key() {
     assert!(e.to_string().contains("task.urdf"), "{e}");
 }
 
-#[test]
-fn the_replay_is_a_valid_gif_with_one_frame_per_recorded_pose() {
-    let s = sim(BipedConfig { episode_seconds: 1.0, ..BipedConfig::default() });
-    let t = run_episode(
-        &s,
-        &mut HoldController([0.0; 6]),
-        1,
-        EpisodeOptions { frame_every: Some(5), ..Default::default() },
-    );
-    // 120 steps, a frame every 5 steps, plus the final pose.
-    assert_eq!(t.frames.len(), 120 / 5 + 1);
-    let mut bytes = Vec::new();
-    let written = write_gif(&t, s.robot(), &mut bytes).unwrap();
-    assert_eq!(written, t.frames.len());
-    assert_eq!(&bytes[..6], b"GIF89a");
-    let mut options = gif::DecodeOptions::new();
-    options.set_color_output(gif::ColorOutput::Indexed);
-    let mut decoder = options.read_info(&bytes[..]).unwrap();
-    let mut frames = 0;
-    let mut torso_pixels = 0;
-    while let Some(frame) = decoder.read_next_frame().unwrap() {
-        frames += 1;
-        torso_pixels = frame.buffer.iter().filter(|&&p| p == 2).count();
-    }
-    assert_eq!(frames, t.frames.len());
-    assert!(torso_pixels > 100, "the torso is drawn: {torso_pixels} px");
-}
-
 /// Records what a controller is shown, and holds the pose.
 struct Recorder(Vec<Vec<f64>>);
 
-impl neatwalk_worker::controller::Controller for Recorder {
+impl neatwalk_eval::controller::Controller for Recorder {
     fn targets(&mut self, inputs: &[f64], _robot: &RobotModel) -> [f64; 6] {
         self.0.push(inputs.to_vec());
         [0.0; 6]
@@ -165,7 +136,7 @@ fn a_push_moves_the_robot_the_way_it_points() {
     // Pushes once did nothing: an impulse on a multibody link's body is overwritten.
     let s = sim(BipedConfig { start_height: 1.07, ..BipedConfig::default() });
     let run = |impulse: f64| {
-        let mut e = s.episode(&neatwalk_worker::conditions::EpisodeConditions::nominal(s.robot().links.len()));
+        let mut e = s.episode(&neatwalk_eval::conditions::EpisodeConditions::nominal(s.robot().links.len()));
         let mut fastest = 0.0f32;
         for step in 0..120 {
             if step == 30 {
@@ -192,7 +163,7 @@ fn a_flat_height_field_gives_the_flat_grounds_trajectory() {
     // 0.5 s), then both settle and creep by a few cm (3.0 cm apart at most over 8 s). The
     // tolerance checked: 4 cm of torso position and 0.12 rad of pitch at every step of the
     // 8 s, and both standing at the end.
-    use neatwalk_worker::conditions::{EpisodeConditions, Ground};
+    use neatwalk_eval::conditions::{EpisodeConditions, Ground};
     let s = sim(BipedConfig { start_height: 1.07, ..BipedConfig::default() });
     let flat = EpisodeConditions::nominal(s.robot().links.len());
     let heights = vec![0.0; 60];

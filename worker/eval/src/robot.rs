@@ -9,7 +9,7 @@
 use neatwalk_shared::biped::JOINT_NAMES;
 
 /// The built-in robot (`assets/biped.urdf`).
-pub const BUILTIN_URDF: &str = include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/biped.urdf"));
+pub const BUILTIN_URDF: &str = include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/biped.urdf"));
 
 /// One rigid link. Its frame is at the joint that carries it (the torso: its centre).
 #[derive(Debug, Clone, PartialEq)]
