@@ -33,6 +33,9 @@ pub fn write(
         .into_iter()
         .find(|e| e.id == experiment_id)
         .with_context(|| format!("no experiment {experiment_id} in {}", data_dir.display()))?;
+    // Parsed once here; the validation, generalisation and gait episodes share one task.
+    let experiment = crate::experiment::Experiment::parse(&stored.source).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let task = biped_task(&experiment)?;
     std::fs::create_dir_all(out.join("best"))?;
     std::fs::write(out.join("experiment.toml"), &stored.source)?;
     let generations: Vec<(GenerationRecord, BestRecord)> = store
@@ -55,7 +58,6 @@ pub fn write(
         colour,
         values: stats.iter().map(|s| f(s)).collect(),
     };
-    let experiment = crate::experiment::Experiment::parse(&stored.source).map_err(|e| anyhow::anyhow!("{e}"))?;
     // Titles name the experiment as its author did, and its task.
     let heading = match experiment.experiment.name.as_str() {
         "" => format!("{experiment_id} ({})", experiment.experiment.task),
@@ -81,7 +83,10 @@ pub fn write(
         let genomes: Vec<_> = p.members().iter().map(|m| &m.genome).collect();
         std::fs::write(out.join("population-final.json"), serde_json::to_string(&genomes)?)?;
     }
-    let validation = validate(&experiment, &generations)?;
+    let validation = match &task {
+        Some(task) => validate(&experiment, task, &generations)?,
+        None => None,
+    };
     if let Some(v) = &validation {
         std::fs::write(out.join("validation.json"), serde_json::to_string_pretty(v)?)?;
         best_overall = generations.iter().map(|(_, b)| b).find(|b| b.generation == v.chosen_generation);
@@ -99,10 +104,13 @@ pub fn write(
             count.saturating_sub(1)
         );
     }
-    let gifs = write_gaits(&stored.source, &generations, &chosen, out)?;
-    let generalisation = match best_overall {
-        Some(b) => generalise(&stored.source, &b.genome)?,
-        None => None,
+    let gifs = match &task {
+        Some(task) => write_gaits(&experiment, task, &generations, &chosen, out)?,
+        None => Vec::new(),
+    };
+    let generalisation = match (&task, best_overall) {
+        (Some(task), Some(b)) => Some(generalise(task, &b.genome)),
+        _ => None,
     };
     if let Some(g) = &generalisation {
         std::fs::write(out.join("generalisation.json"), serde_json::to_string_pretty(g)?)?;
@@ -149,21 +157,28 @@ pub struct ValidationRow {
     pub fell: f64,
 }
 
-/// With `[evaluation] validation_episodes = V > 0` (biped tasks): each generation's best on
-/// V validation episodes (`seed::validation_seed`), the highest aggregate chosen. A genome
-/// kept unchanged over generations is run once.
-pub fn validate(
-    experiment: &crate::experiment::Experiment,
-    generations: &[(GenerationRecord, BestRecord)],
-) -> anyhow::Result<Option<Validation>> {
-    let episodes = experiment.evaluation.validation_episodes;
+/// The biped task of a biped experiment (None for XOR and double pole), built once for
+/// every episode the results folder runs.
+fn biped_task(experiment: &crate::experiment::Experiment) -> anyhow::Result<Option<neatwalk_eval::task::BipedTask>> {
     let Some(objective) = neatwalk_eval::task::Objective::of(experiment.kind) else {
         return Ok(None);
     };
+    let config = experiment.task.biped.clone().unwrap_or_default();
+    Ok(Some(neatwalk_eval::task::BipedTask::new(objective, config)?))
+}
+
+/// With `[evaluation] validation_episodes = V > 0`: each generation's best on V validation
+/// episodes (`seed::validation_seed`) of the experiment's biped `task`, the highest
+/// aggregate chosen. A genome kept unchanged over generations is run once.
+pub fn validate(
+    experiment: &crate::experiment::Experiment,
+    task: &neatwalk_eval::task::BipedTask,
+    generations: &[(GenerationRecord, BestRecord)],
+) -> anyhow::Result<Option<Validation>> {
+    let episodes = experiment.evaluation.validation_episodes;
     if episodes == 0 || generations.is_empty() {
         return Ok(None);
     }
-    let task = neatwalk_eval::task::BipedTask::new(objective, experiment.task.biped.clone().unwrap_or_default())?;
     let seeds: Vec<u64> = (0..u64::from(episodes))
         .map(|k| neatwalk_shared::seed::validation_seed(experiment.experiment.seed, k))
         .collect();
@@ -175,7 +190,7 @@ pub fn validate(
         let (validation_fitness, fell) = match seen.get(&key) {
             Some(&scored) => scored,
             None => {
-                let runs = crate::local::evaluate_episodes(&task, &best.genome, &seeds, threads);
+                let runs = crate::local::evaluate_episodes(task, &best.genome, &seeds, threads);
                 let e = &experiment.evaluation;
                 let fitness = crate::episodes::aggregate(&runs, e.aggregate, e.quantile, false).fitness;
                 let fell = crate::generalisation::summarise(&runs).fell as f64 / runs.len() as f64;
@@ -198,17 +213,12 @@ pub fn validate(
 /// Episodes of the generalisation table in every biped results folder.
 pub const GENERALISATION_EPISODES: u64 = 100;
 
-/// For biped tasks: the best genome on [`GENERALISATION_EPISODES`] held-out episodes under
-/// the run's own conditions (`coordinator evaluate` with no `--set`, run locally).
-fn generalise(source: &str, genome: &neatwalk_shared::Genome) -> anyhow::Result<Option<Summary>> {
-    let experiment = crate::experiment::Experiment::parse(source).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let Some(objective) = neatwalk_eval::task::Objective::of(experiment.kind) else {
-        return Ok(None);
-    };
-    let task = neatwalk_eval::task::BipedTask::new(objective, experiment.task.biped.clone().unwrap_or_default())?;
+/// The best genome on [`GENERALISATION_EPISODES`] held-out episodes of the run's own
+/// biped `task` (`coordinator evaluate` with no `--set`, run locally).
+fn generalise(task: &neatwalk_eval::task::BipedTask, genome: &neatwalk_shared::Genome) -> Summary {
     let seeds: Vec<u64> = (0..GENERALISATION_EPISODES).map(neatwalk_shared::seed::test_seed).collect();
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    Ok(Some(crate::generalisation::summarise(&crate::local::evaluate_episodes(&task, genome, &seeds, threads))))
+    crate::generalisation::summarise(&crate::local::evaluate_episodes(task, genome, &seeds, threads))
 }
 
 /// Generations whose best genome gets a gait GIF: four evenly spaced and the last.
@@ -221,19 +231,15 @@ pub fn gait_generations(count: u64) -> Vec<u64> {
     g
 }
 
-/// For biped tasks, `gait-gen-NNNN.gif` of the best genome of the chosen generations,
-/// replayed with the seed it was evaluated with. Returns the file names.
+/// `gait-gen-NNNN.gif` of the best genome of the chosen generations, replayed on the
+/// experiment's biped `task` with the seed it was evaluated with. Returns the file names.
 fn write_gaits(
-    source: &str,
+    experiment: &crate::experiment::Experiment,
+    task: &neatwalk_eval::task::BipedTask,
     generations: &[(GenerationRecord, BestRecord)],
     chosen: &[u64],
     out: &Path,
 ) -> anyhow::Result<Vec<String>> {
-    let experiment = crate::experiment::Experiment::parse(source).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let Some(objective) = neatwalk_eval::task::Objective::of(experiment.kind) else {
-        return Ok(Vec::new());
-    };
-    let task = neatwalk_eval::task::BipedTask::new(objective, experiment.task.biped.clone().unwrap_or_default())?;
     let every = (task.sim().config().physics_hz / 25.0).round().max(1.0) as u32;
     let mut names = Vec::new();
     for &g in chosen {
