@@ -18,7 +18,8 @@
 //! | [`rpc`] | the gRPC services around the core, its effect executor, the start-up loader |
 //! | [`export`] | an evolved network as a dependency-free C99 or Rust function |
 //! | [`results`] | the results folder written from the store |
-//! | [`cli`] | the client commands and the embedded default (`coordinator run`) |
+//! | [`client`] | the gRPC client the client commands use: submit, watch with progress, status, best |
+//! | [`embedded`] | the embedded mode (`run`, `sweep`, `evaluate`): a loopback coordinator and local workers |
 //! | [`server`] | the gRPC server: services, health, reflection, tokens, TLS |
 //! | [`metrics`] | Prometheus metrics on a listener of their own |
 //! | [`store`] | the SQLite store and its writer thread: experiments, results, generations, engine states, the bench |
@@ -27,8 +28,9 @@
 
 pub mod auth;
 pub mod bench;
-pub mod cli;
+pub mod client;
 pub mod core;
+pub mod embedded;
 pub mod episodes;
 pub mod experiment;
 pub mod export;

@@ -3,7 +3,8 @@
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use neatwalk_coordinator::auth::{Tokens, load_token};
-use neatwalk_coordinator::cli::{Client, print_summary, read_experiment, run_embedded, run_embedded_many};
+use neatwalk_coordinator::client::{Client, print_summary, read_experiment};
+use neatwalk_coordinator::embedded::{run_embedded, run_embedded_many};
 use neatwalk_coordinator::experiment::Experiment;
 use neatwalk_coordinator::generalisation::{evaluation_experiment, summarise};
 use neatwalk_coordinator::records::BestRecord;
@@ -314,7 +315,7 @@ async fn main() -> anyhow::Result<()> {
                 .map_err(|e| anyhow::anyhow!("{}: {e}", experiment.display()))?;
             let token = if cli.addr.is_some() { Some(token()?) } else { None };
             let remote = token.as_deref().map(|t| (addr.as_str(), t, cli.tls_ca.as_deref()));
-            let results = neatwalk_coordinator::cli::evaluate(&eval, remote, workers, threads).await?;
+            let results = neatwalk_coordinator::embedded::evaluate(&eval, remote, workers, threads).await?;
             let summary = summarise(&results);
             print!("{}", summary.table());
             println!("{}", serde_json::to_string(&summary)?);

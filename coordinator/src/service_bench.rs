@@ -1,7 +1,7 @@
 //! The `service-bench` measurements: dispatch throughput through gRPC, scaling over two
 //! workers, and idle worker connections held.
 
-use crate::cli::Embedded;
+use crate::embedded::Embedded;
 use crate::local::evaluate_pending;
 use crate::records::GenerationRecord;
 use neatwalk_neat::{NeatConfig, Population, Preset};
@@ -18,10 +18,7 @@ fn scratch(name: &str) -> std::path::PathBuf {
 /// per-generation stats.
 pub async fn run(text: &str, workers: usize, threads: usize, name: &str) -> anyhow::Result<Vec<GenerationRecord>> {
     let data = scratch(name);
-    let mut cluster = Embedded::start(&data).await?;
-    for i in 0..workers {
-        cluster.spawn_worker(threads, &format!("bench-{i}"));
-    }
+    let (cluster, _) = Embedded::start_with_workers(&data, workers, Some(threads)).await?;
     let mut client = cluster.client().await?;
     let id = client.submit(text).await?;
     client.watch(&id, true).await?;
