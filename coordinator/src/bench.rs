@@ -4,10 +4,10 @@
 use crate::local::evaluate_generation;
 pub use neatwalk_eval::bench::median;
 use neatwalk_eval::double_pole::DoublePole;
+use neatwalk_eval::parallel::map_in_order;
 use neatwalk_eval::xor::Xor;
 use neatwalk_neat::{NeatConfig, Population, Preset};
 use neatwalk_shared::{Activation, Network, Task};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 /// The outcome of one seeded run.
@@ -115,28 +115,9 @@ pub fn run_many(
     max_evaluations: u64,
     threads: usize,
 ) -> Vec<RunOutcome> {
-    let next = AtomicUsize::new(0);
-    let mut all: Vec<RunOutcome> = std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..threads.max(1))
-            .map(|_| {
-                scope.spawn(|| {
-                    let task = validation_task(task_name, config.output_activation).expect("known task");
-                    let mut done = Vec::new();
-                    loop {
-                        let i = next.fetch_add(1, Ordering::Relaxed) as u64;
-                        if i >= runs {
-                            break;
-                        }
-                        done.push(run_once(task.as_ref(), config, first_seed + i, max_evaluations));
-                    }
-                    done
-                })
-            })
-            .collect();
-        handles.into_iter().flat_map(|h| h.join().expect("run thread")).collect()
-    });
-    all.sort_by_key(|o| o.seed);
-    all
+    let task = validation_task(task_name, config.output_activation).expect("known task");
+    let seeds: Vec<u64> = (first_seed..first_seed + runs).collect();
+    map_in_order(&seeds, threads, |&seed| run_once(task.as_ref(), config, seed, max_evaluations))
 }
 
 /// The summary line `neat-bench` prints last.

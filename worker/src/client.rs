@@ -29,25 +29,11 @@ pub struct WorkerOptions {
 
 /// Evaluates one batch on `threads` threads; results in job order.
 pub fn evaluate_batch(task: &dyn Task, jobs: &[v1::GenomeJob], threads: usize) -> Vec<v1::GenomeResult> {
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<v1::GenomeResult>>> = Mutex::new(vec![None; jobs.len()]);
-    std::thread::scope(|s| {
-        for _ in 0..threads.clamp(1, jobs.len().max(1)) {
-            s.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    let Some(job) = jobs.get(i) else { break };
-                    let outcome = evaluate_job(task, job);
-                    results.lock().unwrap_or_else(|p| p.into_inner())[i] = Some(v1::GenomeResult {
-                        genome_id: job.genome_id,
-                        episode: job.episode,
-                        outcome: Some(outcome),
-                    });
-                }
-            });
-        }
-    });
-    results.into_inner().unwrap_or_else(|p| p.into_inner()).into_iter().flatten().collect()
+    neatwalk_eval::parallel::map_in_order(jobs, threads, |job| v1::GenomeResult {
+        genome_id: job.genome_id,
+        episode: job.episode,
+        outcome: Some(evaluate_job(task, job)),
+    })
 }
 
 fn evaluate_job(task: &dyn Task, job: &v1::GenomeJob) -> v1::genome_result::Outcome {
