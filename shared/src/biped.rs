@@ -1,6 +1,6 @@
 //! What both sides know of the biped: its controller interface and its task config.
 //!
-//! The simulation itself lives in the worker; the coordinator needs the names (to draw
+//! The simulation itself lives in `neatwalk-eval`; the coordinator needs the names (to draw
 //! networks and export controllers) and the config (to refuse a bad experiment at submit).
 //!
 //! ## Inputs (15), each scaled to about [-1, 1]
