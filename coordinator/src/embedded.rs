@@ -98,7 +98,7 @@ impl Embedded {
     }
 }
 
-/// Runs `genome` on held-out episodes (the experiment [`generalisation::evaluation_experiment`]
+/// Runs `genome` on held-out episodes (the experiment [`evaluation_experiment`](crate::generalisation::evaluation_experiment)
 /// builds): on the coordinator at `remote` (address, token) or on an embedded one with
 /// `workers` local workers. Returns the per-episode evaluations, in episode order.
 pub async fn evaluate(

@@ -23,7 +23,7 @@
 //! | [`server`] | the gRPC server: services, health, reflection, tokens, TLS |
 //! | [`metrics`] | Prometheus metrics on a listener of their own |
 //! | [`store`] | the SQLite store and its writer thread: experiments, results, generations, engine states, the bench |
-//! | [`bench`] | the `neat-bench` runs and their summary |
+//! | [`bench`](mod@bench) | the `neat-bench` runs and their summary |
 //! | [`service_bench`] | the `service-bench` measurements (dispatch, scaling, idle connections) |
 
 pub mod auth;

@@ -79,7 +79,7 @@ enum Command {
         population: Option<PathBuf>,
     },
     /// Run the grid of a sweep file (`[sweep]`: values per key, and seeds): embedded, with
-    /// results in OUT/<setting>/seed-N and a table; or, with --submit, sent to --addr.
+    /// results in OUT/SETTING/seed-N and a table; or, with --submit, sent to --addr.
     Sweep {
         experiment: PathBuf,
         /// Seed population for every variant (`population-final.json`).

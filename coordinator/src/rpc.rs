@@ -314,7 +314,7 @@ impl Coordinator {
         }
     }
 
-    /// Checks the lease deadlines every [`TICK`] until `stop` resolves.
+    /// Checks the lease deadlines every `TICK` until `stop` resolves.
     pub fn spawn_ticker(&self, stop: impl std::future::Future<Output = ()> + Send + 'static) {
         let me = self.clone();
         tokio::spawn(async move {
