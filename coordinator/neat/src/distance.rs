@@ -12,6 +12,16 @@
 //! arrays (the representatives of a whole species scan stay in cache, where the genomes
 //! themselves would not), and an answer that is always exactly `distance(a, b) <=
 //! threshold`, computed faster.
+//!
+//! Most pairs a speciation tests are far apart, so [`GenePack::first_within`] first asks a
+//! cheaper question. A pack may also hold the leading weights of each genome (the stretch
+//! every genome of a run shares, [`Coding`]) as one byte each: the weight clamped to the
+//! pack's range, in 255 steps. The sum of absolute byte differences, less one step per
+//! byte, is a lower bound of those weights' absolute differences: a pair whose bound
+//! already passes the threshold is refused after a few vector instructions (the loop
+//! compiles to `psadbw` on x86-64), without reading its genes. The bound is integer
+//! arithmetic, so every machine refuses the same pairs, and it only refuses pairs the
+//! definition refuses: no answer depends on it.
 
 use super::config::NeatConfig;
 use neatwalk_shared::Genome;
@@ -19,7 +29,7 @@ use neatwalk_shared::Genome;
 /// The compatibility distance between two genomes: one running sum of the weight
 /// differences in innovation order (the definition [`within`] answers for).
 pub fn distance(a: &Genome, b: &Genome, config: &NeatConfig) -> f64 {
-    let pack = GenePack::new([a, b], 0);
+    let pack = GenePack::new([a, b], 0, Coding::NONE);
     exact_distance(pack.get(0), pack.get(1), config)
 }
 
@@ -28,6 +38,8 @@ pub fn distance(a: &Genome, b: &Genome, config: &NeatConfig) -> f64 {
 pub struct Packed<'a> {
     innovations: &'a [u64],
     weights: &'a [f64],
+    /// The byte codes of the pack's coded stretch, if this genome has them.
+    codes: Option<&'a [u8]>,
     identity: usize,
 }
 
@@ -62,8 +74,49 @@ fn exact_distance(a: Packed<'_>, b: Packed<'_>, config: &NeatConfig) -> f64 {
     genes.distance(genes.weight_sum, config)
 }
 
+/// Which leading weights a [`GenePack`] also holds as bytes, and their range. Only packs
+/// with the same coding are compared; any coding gives the same answers, a tighter one
+/// answers sooner.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Coding {
+    /// How many leading genes are coded (a multiple of 16; 0: none). A genome whose
+    /// identity stretch is shorter is not coded and always takes the exact path.
+    prefix: usize,
+    /// `2 * range / 255`: one byte step in weight units (weights beyond the range are
+    /// clamped, which never widens a difference, so the bound stays a bound).
+    step: f64,
+}
+
+impl Coding {
+    /// No codes: every pair takes the exact path.
+    pub const NONE: Coding = Coding { prefix: 0, step: 1.0 };
+
+    /// A coding fitted to these genomes: the median genome's identity stretch (rounded
+    /// down to 16) and the largest weight magnitude.
+    pub fn fit<'a>(genomes: impl IntoIterator<Item = &'a Genome>) -> Coding {
+        let mut stretches = Vec::new();
+        let mut range = 0.0f64;
+        for g in genomes {
+            stretches.push(identity_stretch(g));
+            range = g.connections.iter().map(|c| c.weight.abs()).fold(range, f64::max);
+        }
+        if stretches.is_empty() {
+            return Coding::NONE;
+        }
+        let middle = stretches.len() / 2;
+        let prefix = *stretches.select_nth_unstable(middle).1 / 16 * 16;
+        let range = if range > 0.0 && range.is_finite() { range } else { 1.0 };
+        Coding { prefix, step: 2.0 * range / 255.0 }
+    }
+}
+
+/// How many leading genes have innovation equal to their position.
+fn identity_stretch(genome: &Genome) -> usize {
+    genome.connections.iter().enumerate().take_while(|(k, c)| c.innovation == *k as u64).count()
+}
+
 /// The genes of many genomes in flat arrays, for compatibility tests.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct GenePack {
     /// Genome `g`'s genes are `starts[g]..starts[g + 1]` of `innovations` and `weights`.
     starts: Vec<usize>,
@@ -73,12 +126,17 @@ pub struct GenePack {
     /// initial full connection, in every genome of a run); two genomes agree gene by gene
     /// on the shorter of their two stretches without comparing innovations.
     identity: Vec<usize>,
+    coding: Coding,
+    /// `coding.prefix` bytes per genome (zeros for a genome not coded).
+    codes: Vec<u8>,
+    /// Whether genome `g` is coded.
+    coded: Vec<bool>,
 }
 
 impl GenePack {
     /// Packs genomes in order; genome `k` of the iterator is index `k`.
     /// `extra`: room for that many more genomes of the same size, pushed later.
-    pub fn new<'a>(genomes: impl IntoIterator<Item = &'a Genome> + Clone, extra: usize) -> GenePack {
+    pub fn new<'a>(genomes: impl IntoIterator<Item = &'a Genome> + Clone, extra: usize, coding: Coding) -> GenePack {
         let (count, genes) = genomes.clone().into_iter().fold((0, 0), |(n, g), x| (n + 1, g + x.connections.len()));
         let genes = genes + genes / count.max(1) * extra;
         let mut pack = GenePack {
@@ -86,6 +144,9 @@ impl GenePack {
             innovations: Vec::with_capacity(genes),
             weights: Vec::with_capacity(genes),
             identity: Vec::with_capacity(count + extra),
+            coding,
+            codes: Vec::with_capacity((count + extra) * coding.prefix),
+            coded: Vec::with_capacity(count + extra),
         };
         pack.starts.push(0);
         for g in genomes {
@@ -96,16 +157,65 @@ impl GenePack {
 
     /// Adds a genome, as the next index.
     pub fn push(&mut self, genome: &Genome) {
-        let mut identity = 0;
-        for (k, c) in genome.connections.iter().enumerate() {
-            if identity == k && c.innovation == k as u64 {
-                identity += 1;
-            }
-            self.innovations.push(c.innovation);
-            self.weights.push(c.weight);
-        }
+        let identity = identity_stretch(genome);
+        self.innovations.extend(genome.connections.iter().map(|c| c.innovation));
+        self.weights.extend(genome.connections.iter().map(|c| c.weight));
         self.starts.push(self.innovations.len());
         self.identity.push(identity);
+        let Coding { prefix, step } = self.coding;
+        let coded = identity >= prefix;
+        self.coded.push(coded);
+        let (range, per_step) = (step * 255.0 / 2.0, 1.0 / step);
+        let code = |c: &neatwalk_shared::ConnectionGene| {
+            // x >= 0 (NaN: 0 by the saturating cast), so this rounds to nearest; the
+            // multiplication's rounding is far below the bound's one spare step.
+            ((c.weight.clamp(-range, range) + range) * per_step + 0.5) as u8
+        };
+        match coded {
+            true => self.codes.extend(genome.connections[..prefix].iter().map(code)),
+            false => self.codes.extend(std::iter::repeat_n(0, prefix)),
+        }
+    }
+
+    /// How many genomes the pack holds.
+    pub fn len(&self) -> usize {
+        self.identity.len()
+    }
+
+    /// Whether the pack holds no genome.
+    pub fn is_empty(&self) -> bool {
+        self.identity.is_empty()
+    }
+
+    /// The first genome `k` of this pack, in order, for which `within(me, k)` and
+    /// `also(k)` hold. `me` comes from a pack with the same coding.
+    pub fn first_within(
+        &self,
+        me: Packed<'_>,
+        config: &NeatConfig,
+        threshold: f64,
+        mut also: impl FnMut(usize) -> bool,
+    ) -> Option<usize> {
+        let Coding { prefix, step } = self.coding;
+        // A pair is beyond the threshold if the floor of its weight differences' sum
+        // passes the budget of `within`'s early stop (the sum that alone puts the
+        // distance past the threshold); counted here in steps.
+        let budget_per_gene = threshold * (1.0 + 1e-9) / config.weight_coefficient / step;
+        let Some(mine) = me.codes.filter(|_| prefix > 0) else {
+            return (0..self.len()).find(|&k| within(me, self.get(k), config, threshold) && also(k));
+        };
+        let genes = self.starts.windows(2).map(|w| w[1] - w[0]);
+        let candidates = self.codes.chunks_exact(prefix).zip(&self.coded).zip(genes).enumerate();
+        for (k, ((theirs, &coded), genes)) in candidates {
+            let smaller = me.innovations.len().min(genes) as f64;
+            if coded && weight_sum_floor(mine, theirs, 1.0) > budget_per_gene * smaller {
+                continue;
+            }
+            if within(me, self.get(k), config, threshold) && also(k) {
+                return Some(k);
+            }
+        }
+        None
     }
 
     /// Packed genome `g`.
@@ -114,6 +224,7 @@ impl GenePack {
         Packed {
             innovations: &self.innovations[range.clone()],
             weights: &self.weights[range],
+            codes: self.coded[g].then(|| &self.codes[g * self.coding.prefix..(g + 1) * self.coding.prefix]),
             identity: self.identity[g],
         }
     }
@@ -124,6 +235,8 @@ impl GenePack {
         self.innovations.clear();
         self.weights.clear();
         self.identity.clear();
+        self.codes.clear();
+        self.coded.clear();
     }
 }
 
@@ -201,6 +314,30 @@ fn lane_sums(a: &[f64], b: &[f64], give_up: f64) -> Option<(f64, usize)> {
     Some((total(&lane), n))
 }
 
+/// A lower bound of `sum |wa - wb|` over the coded genes, from their codes (`step`: the
+/// coding's). Each code is within half a step (and a rounding far below the spare step)
+/// of its clamped weight, and clamping never widens a difference: so the real sum is at
+/// least `step * (bytes - genes - 1)`.
+#[inline]
+fn weight_sum_floor(a: &[u8], b: &[u8], step: f64) -> f64 {
+    (f64::from(byte_distance(a, b)) - (a.len() + 1) as f64) * step
+}
+
+/// `sum |a[k] - b[k]|` over two byte strings of one length, a multiple of 16: exact (at
+/// most 255 per byte), and one `psadbw` per 16 bytes on x86-64.
+#[inline]
+fn byte_distance(a: &[u8], b: &[u8]) -> u32 {
+    let mut total = 0;
+    for (x, y) in a.as_chunks::<16>().0.iter().zip(b.as_chunks::<16>().0) {
+        let mut block = 0;
+        for k in 0..16 {
+            block += u32::from(x[k].abs_diff(y[k]));
+        }
+        total += block;
+    }
+    total
+}
+
 /// The counts of one merge walk over two innovation-sorted gene lists, and the sum of the
 /// absolute weight differences of matching genes.
 struct GeneCounts {
@@ -267,7 +404,7 @@ mod tests {
     #[test]
     fn within_answers_exactly_as_distance_even_at_the_threshold() {
         let packed_within = |a: &Genome, b: &Genome, config: &NeatConfig, t: f64| {
-            let p = GenePack::new([a, b], 0);
+            let p = GenePack::new([a, b], 0, Coding::NONE);
             within(p.get(0), p.get(1), config, t)
         };
         let mut config = NeatConfig::preset(Preset::Canonical);
@@ -305,5 +442,110 @@ mod tests {
         let d = distance(&a, &b, &config);
         assert!(d.is_finite());
         assert_eq!(distance(&genome(&[]), &genome(&[]), &config), 0.0);
+    }
+
+    /// Genomes as a run makes them: `shared` genes every genome holds (the identity
+    /// stretch; one in `broken` misses gene 5, so it is not coded), later ones with
+    /// probability `scattered`, weights up to +-`spread`.
+    fn population(count: usize, shared: u64, spread: f64, broken: usize, scattered: f64, seed: u64) -> Vec<Genome> {
+        let mut x = seed;
+        let mut next = move || {
+            x = neatwalk_shared::seed::splitmix64(x);
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        // Lineages: genomes near one of a few centres, so some pairs are close.
+        let centres: Vec<Vec<f64>> =
+            (0..8).map(|_| (0..shared + 40).map(|_| spread * (2.0 * next() - 1.0)).collect()).collect();
+        (0..count)
+            .map(|n| {
+                let centre = &centres[n % centres.len()];
+                let mut genes = Vec::new();
+                for i in 0..shared + 40 {
+                    let missing = broken > 0 && n % broken == 0 && i == 5;
+                    if (i < shared && !missing) || (i >= shared && next() < scattered) {
+                        genes.push((i, centre[i as usize] + 0.6 * spread * (2.0 * next() - 1.0)));
+                    }
+                }
+                genome(&genes)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_byte_bound_never_exceeds_the_weight_differences() {
+        let wide = population(200, 96, 12.0, 0, 0.3, 3);
+        // Fitted to these genomes, and to narrow ones (so most weights lie beyond its range).
+        for (coding, fitted) in [(Coding::fit(&wide), true), (Coding::fit(&population(10, 96, 2.0, 0, 0.3, 4)), false)]
+        {
+            assert_eq!(coding.prefix, 96);
+            let pack = GenePack::new(&wide, 0, coding);
+            let mut close = 0usize;
+            for a in 0..wide.len() {
+                for b in 0..wide.len() {
+                    let (pa, pb) = (pack.get(a), pack.get(b));
+                    let exact: f64 = pa.weights[..96].iter().zip(&pb.weights[..96]).map(|(x, y)| (x - y).abs()).sum();
+                    let bound = weight_sum_floor(pa.codes.unwrap(), pb.codes.unwrap(), coding.step);
+                    assert!(bound <= exact, "pair {a} {b}: bound {bound} above the sum {exact}");
+                    close += usize::from(bound > 0.9 * exact);
+                }
+            }
+            if fitted {
+                assert!(close > wide.len() * (wide.len() - 1) / 2, "the bound is close for few pairs ({close})");
+            }
+        }
+        // The worst case: each pair of weights a hair apart, on either side of a code's
+        // rounding edge (gene 96, past the coded 96, fixes the range at 8).
+        let step = 16.0 / 255.0;
+        let edge = |k: u64, side: f64| if k == 96 { 8.0 } else { -8.0 + (k as f64 + 0.5) * step + side * 1e-9 };
+        let a = genome(&(0..97).map(|k| (k, edge(k, 1.0))).collect::<Vec<_>>());
+        let b = genome(&(0..97).map(|k| (k, edge(k, -1.0))).collect::<Vec<_>>());
+        let coding = Coding::fit([&a, &b]);
+        assert_eq!((coding.prefix, coding.step), (96, step));
+        let pack = GenePack::new([&a, &b], 0, coding);
+        let (ca, cb) = (pack.get(0).codes.unwrap(), pack.get(1).codes.unwrap());
+        assert_eq!(byte_distance(ca, cb), 96, "every code one apart");
+        assert!(weight_sum_floor(ca, cb, coding.step) <= 96.0 * 2e-9);
+    }
+
+    #[test]
+    fn first_within_finds_the_first_genome_the_definition_accepts() {
+        let mut config = NeatConfig::preset(Preset::Canonical);
+        config.normalize_min_genes = 0;
+        let config = &config;
+        let (mut refused, mut pairs) = (0usize, 0usize);
+        // Without scattered genes the weight term alone decides, and the bound is tested
+        // right at the threshold.
+        for (seed, broken, scattered) in [(1, 0, 0.3), (2, 7, 0.3), (3, 2, 0.3), (4, 0, 0.0), (5, 9, 0.0)] {
+            let genomes = population(240, 96, 8.0, broken, scattered, seed);
+            let (reps, probes) = genomes.split_at(120);
+            let coding = Coding::fit(&genomes);
+            let pack = GenePack::new(reps, 0, coding);
+            let mut probe = GenePack::new(std::iter::empty(), 1, coding);
+            let mut distances: Vec<f64> =
+                probes.iter().flat_map(|p| reps.iter().map(move |r| distance(p, r, config))).collect();
+            distances.sort_by(f64::total_cmp);
+            for quantile in [0.0, 0.002, 0.01, 0.03, 0.1, 0.3, 0.6] {
+                let threshold = distances[(quantile * (distances.len() - 1) as f64) as usize];
+                for (n, p) in probes.iter().enumerate() {
+                    probe.clear();
+                    probe.push(p);
+                    let me = probe.get(0);
+                    let naive = (0..reps.len()).find(|&k| distance(p, &reps[k], config) <= threshold);
+                    assert_eq!(pack.first_within(me, config, threshold, |_| true), naive, "seed {seed} probe {n}");
+                    // Also with a condition that refuses every even genome.
+                    let odd = (0..reps.len()).find(|&k| k % 2 == 1 && distance(p, &reps[k], config) <= threshold);
+                    assert_eq!(pack.first_within(me, config, threshold, |k| k % 2 == 1), odd);
+                    for k in 0..naive.unwrap_or(reps.len()) {
+                        let (a, b) = (me.codes, pack.get(k).codes);
+                        if let (Some(a), Some(b)) = (a, b) {
+                            pairs += 1;
+                            let budget = threshold / config.weight_coefficient / coding.step * 96.0;
+                            refused += usize::from(weight_sum_floor(a, b, 1.0) > budget);
+                        }
+                    }
+                }
+            }
+        }
+        assert!(refused > pairs / 3, "the byte bound refuses only {refused} of {pairs} pairs");
     }
 }

@@ -7,7 +7,7 @@
 //! | [`config`] | every parameter, the `reference` and `canonical` presets, strict parsing |
 //! | [`mutation`] | the reference's five operators and canonical NEAT's |
 //! | [`crossover`] | dominant/recessive crossover, acyclic by construction |
-//! | [`distance`] | the compatibility distance, one merge walk |
+//! | [`distance`] | the compatibility distance, one merge walk, and a byte-code bound that refuses far pairs first |
 //! | [`species`] | species and speciation (all-members or representative rule) |
 //! | [`stagnation`] | which species may still reproduce |
 //! | [`reproduction`] | the reference's population management and canonical NEAT's |

@@ -152,7 +152,8 @@ pub fn canonical(
 ) -> Result<Vec<Genome>, Extinction> {
     stagnation::update(species, scores, generation);
     let keep = stagnation::survivors(species, scores, generation, config);
-    let mut alive: Vec<Species> = species.iter().zip(&keep).filter(|(_, k)| **k).map(|(s, _)| s.clone()).collect();
+    let mut alive: Vec<Species> =
+        std::mem::take(species).into_iter().zip(&keep).filter(|(_, k)| **k).map(|(s, _)| s).collect();
     if alive.is_empty() {
         return Err(Extinction);
     }
@@ -165,13 +166,11 @@ pub fn canonical(
         })
         .collect();
     let quotas = apportion(&shares, config.population_size);
-    let pools: Vec<Vec<usize>> = alive
+    // Members best first; a species' parents are the best `survival_threshold` of them.
+    let rankings: Vec<Vec<usize>> = alive.iter().map(|s| ranked(s, scores)).collect();
+    let pools: Vec<&[usize]> = rankings
         .iter()
-        .map(|s| {
-            let r = ranked(s, scores);
-            let n = ((r.len() as f64 * config.survival_threshold).ceil() as usize).clamp(1, r.len());
-            r[..n].to_vec()
-        })
+        .map(|r| &r[..((r.len() as f64 * config.survival_threshold).ceil() as usize).clamp(1, r.len())])
         .collect();
     let mut next = Vec::with_capacity(config.population_size);
     let mut mutator = Mutator { config, registry, rng };
@@ -183,14 +182,13 @@ pub fn canonical(
         if quota == 0 {
             continue;
         }
-        let pool = &pools[si];
+        let pool = pools[si];
         let mut elites = if s.members.len() >= config.elitism_min_species_size { config.elitism.min(quota) } else { 0 };
         if config.keep_champion && champion.is_some_and(|c| s.members.contains(&c)) {
             elites = elites.max(1);
             champion_kept = true;
         }
-        let best = ranked(s, scores);
-        next.extend(best.iter().take(elites).map(|&m| genomes[m].clone()));
+        next.extend(rankings[si].iter().take(elites).map(|&m| genomes[m].clone()));
         for _ in elites..quota {
             let a = pool[mutator.rng.random_range(0..pool.len())];
             let mut child = if pool.len() == 1 && alive.len() == 1 || mutator.rng.random_bool(config.mutation_only_prob)

@@ -7,7 +7,7 @@
 //!   every member already placed this generation.
 
 use super::config::{NeatConfig, SpeciationRule};
-use super::distance::{GenePack, within};
+use super::distance::{Coding, GenePack, within};
 use neatwalk_shared::Genome;
 use serde::{Deserialize, Serialize};
 
@@ -59,17 +59,17 @@ pub fn speciate(
     // The representatives in species order (a species founded in this generation is
     // represented by its founder); under the all-members rule also every genome placed
     // so far (`placed[g]` is genome `g`'s index there).
-    let mut representatives = GenePack::new(species.iter().map(|s| &s.representative), genomes.len() / 8);
+    let coding = Coding::fit(species.iter().map(|s| &s.representative).chain(genomes.iter().copied()));
+    let mut representatives = GenePack::new(species.iter().map(|s| &s.representative), genomes.len() / 8, coding);
     let all_members = config.speciation == SpeciationRule::AllMembers;
-    let mut placed = GenePack::new(std::iter::empty(), if all_members { genomes.len() } else { 0 });
-    let mut probe = GenePack::new(std::iter::empty(), 1);
+    let mut placed = GenePack::new(std::iter::empty(), if all_members { genomes.len() } else { 0 }, coding);
+    let mut probe = GenePack::new(std::iter::empty(), 1, coding);
     for (index, genome) in genomes.iter().enumerate() {
         probe.clear();
         probe.push(genome);
         let me = probe.get(0);
-        let found = species.iter().enumerate().position(|(k, s)| {
-            within(me, representatives.get(k), config, threshold)
-                && (!all_members || s.members.iter().all(|&m| within(me, placed.get(m), config, threshold)))
+        let found = representatives.first_within(me, config, threshold, |k| {
+            !all_members || species[k].members.iter().all(|&m| within(me, placed.get(m), config, threshold))
         });
         if all_members {
             placed.push(genome);
