@@ -67,6 +67,13 @@ pub fn run_once(task: &dyn Task, config: &NeatConfig, seed: u64, max_evaluations
             let member = population.member(*id).expect("member");
             let mut net = Network::compile(&member.genome).expect("valid");
             let verified = task.verify_solution(&mut net, e);
+            tracing::debug!(
+                seed,
+                generation = population.generation(),
+                solved = verified.solved,
+                metrics = ?verified.metrics,
+                "candidate checked"
+            );
             if verified.solved {
                 return RunOutcome {
                     seed,
