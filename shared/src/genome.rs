@@ -110,6 +110,10 @@ pub enum GenomeError {
     Cycle(NodeId),
 }
 
+/// A genome's enabled genes grouped by target, in node-index space: `(offsets, sources)`,
+/// the sources of node `i` (index, weight) being `sources[offsets[i]..offsets[i + 1]]`.
+pub type Incoming = (Vec<u32>, Vec<(u32, f64)>);
+
 impl Genome {
     /// A genome with only input and output nodes and no connection.
     pub fn empty(num_inputs: u32, num_outputs: u32, output_activation: Activation) -> Genome {
@@ -223,6 +227,13 @@ impl Genome {
     /// Checks every structural invariant. `Ok` means the genome can be compiled and
     /// evaluated safely.
     pub fn validate(&self) -> Result<(), GenomeError> {
+        self.validated_incoming().map(|_| ())
+    }
+
+    /// [`Genome::validate`], returning on success the enabled genes grouped by target
+    /// ([`Genome::incoming_enabled`]), which the check builds anyway: compiling a genome
+    /// needs both, and builds them once.
+    pub fn validated_incoming(&self) -> Result<Incoming, GenomeError> {
         let io = (self.num_inputs + self.num_outputs) as usize;
         let io_found = self.nodes.iter().filter(|n| n.kind != NodeKind::Hidden).count();
         if self.nodes.len() < io || io_found != io {
@@ -284,19 +295,20 @@ impl Genome {
                 });
             }
         }
+        let (offsets, sources) = self.incoming_enabled();
         if self.network == NetworkKind::FeedForward
-            && let Some(node) = self.find_cycle()
+            && let Some(node) = self.find_cycle(&offsets, &sources)
         {
             return Err(GenomeError::Cycle(node));
         }
-        Ok(())
+        Ok((offsets, sources))
     }
 
     /// Enabled genes as `(from index, to index)` pairs in node-index space, grouped by
     /// target: returns `(offsets, sources)` where the sources of node `i` are
     /// `sources[offsets[i]..offsets[i + 1]]`, in innovation order. Genes that refer to a
     /// missing node are skipped (`validate` reports them).
-    pub fn incoming_enabled(&self) -> (Vec<u32>, Vec<(u32, f64)>) {
+    pub fn incoming_enabled(&self) -> Incoming {
         let n = self.nodes.len();
         let mut offsets = vec![0u32; n + 1];
         let mut pairs = Vec::with_capacity(self.connections.len());
@@ -319,9 +331,9 @@ impl Genome {
         (offsets, sources)
     }
 
-    /// A node on a cycle of enabled connections, if there is one (iterative DFS).
-    fn find_cycle(&self) -> Option<NodeId> {
-        let (offsets, sources) = self.incoming_enabled();
+    /// A node on a cycle of enabled connections (given as [`Genome::incoming_enabled`]
+    /// gives them), if there is one (iterative DFS).
+    fn find_cycle(&self, offsets: &[u32], sources: &[(u32, f64)]) -> Option<NodeId> {
         let n = self.nodes.len();
         // 0: unvisited, 1: on the DFS stack, 2: done.
         let mut state = vec![0u8; n];

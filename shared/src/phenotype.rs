@@ -53,10 +53,9 @@ pub struct Network {
 impl Network {
     /// Compiles a genome, refusing one that breaks an invariant.
     pub fn compile(genome: &Genome) -> Result<Network, GenomeError> {
-        genome.validate()?;
+        let (offsets, incoming) = genome.validated_incoming()?;
         let n = genome.nodes.len();
         let num_inputs = genome.num_inputs as usize;
-        let (offsets, incoming) = genome.incoming_enabled();
 
         // Depth-first from each output along incoming genes: the post-order lists every
         // node that can influence an output after all of its sources, and nothing else.

@@ -54,10 +54,15 @@ pub struct Packed<'a> {
 ///   (rare) is summed again by the definition;
 /// - the partial sum is a lower bound of the distance (`c3 * sum / min(genes)`, every term
 ///   non-negative), so a pair already beyond the threshold (with a margin far above the
-///   rounding) stops early.
+///   rounding) stops early;
+/// - a pair whose common stretch is too short for the lanes (XOR's and the pole tasks'
+///   genomes) is summed in the definition's order, and answered without a margin.
 pub fn within(a: Packed<'_>, b: Packed<'_>, config: &NeatConfig, threshold: f64) -> bool {
     let Some(genes) = counts(a, b, config, Some(threshold)) else { return false };
     let sum = genes.weight_sum;
+    if genes.in_order {
+        return genes.distance(sum, config) <= threshold;
+    }
     let slack = sum * (genes.matching as f64 + 4.0) * 2.0 * f64::EPSILON;
     if genes.distance(sum + slack, config) <= threshold {
         true
@@ -286,6 +291,7 @@ fn counts(a: Packed<'_>, b: Packed<'_>, config: &NeatConfig, stop_beyond: Option
         matching,
         larger: ia.len().max(ib.len()),
         weight_sum: sum,
+        in_order: k == 0,
     })
 }
 
@@ -346,6 +352,9 @@ struct GeneCounts {
     matching: usize,
     larger: usize,
     weight_sum: f64,
+    /// Whether `weight_sum` is the definition's running sum (no lanes were used: fewer
+    /// than 16 genes in the common stretch), so its distance needs no rounding margin.
+    in_order: bool,
 }
 
 impl GeneCounts {
@@ -414,18 +423,20 @@ mod tests {
             x = neatwalk_shared::seed::splitmix64(x);
             (x >> 11) as f64 / (1u64 << 53) as f64
         };
-        for case in 0..2000 {
+        for case in 0..3000 {
+            // 90 genes every genome has (as in a biped run), or 3 (as in XOR), then
+            // scattered ones.
+            let (shared, extra) = if case % 3 == 2 { (3, 0) } else { (90, 100) };
             let mut genes = |n: u64| -> Vec<(u64, f64)> {
-                // 90 genes every genome has (as in a run), then scattered ones.
                 let mut genes = Vec::new();
                 for i in 0..n {
-                    if i < 90 || next() < 0.3 {
+                    if i < shared || next() < 0.3 {
                         genes.push((i, 16.0 * next() - 8.0));
                     }
                 }
                 genes
             };
-            let (a, b) = (genome(&genes(120)), genome(&genes(100 + case % 40)));
+            let (a, b) = (genome(&genes(extra + 20)), genome(&genes(extra + case % 40)));
             let d = distance(&a, &b, &config);
             // Thresholds right at, one ulp either side of, and away from the distance.
             for t in [d, d.next_down(), d.next_up(), d * 0.5, d * 2.0, 0.0] {
