@@ -302,6 +302,7 @@ fn complete_extinction_resets_or_errors() {
     tell_all(&mut p, |_, _| 1.0);
     assert!(matches!(p.advance(), Err(EngineError::Extinct(1))));
     assert!(p.is_complete(), "the refused generation is kept, not lost");
+    assert!(!p.species().is_empty(), "and so are its species");
 }
 
 #[test]

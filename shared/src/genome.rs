@@ -227,13 +227,36 @@ impl Genome {
     /// Checks every structural invariant. `Ok` means the genome can be compiled and
     /// evaluated safely.
     pub fn validate(&self) -> Result<(), GenomeError> {
-        self.validated_incoming().map(|_| ())
+        self.check_nodes_and_genes()?;
+        // Only a feed-forward genome needs the wiring, for its cycle check.
+        if self.network == NetworkKind::FeedForward {
+            self.refuse_cycles(&self.incoming_enabled())?;
+        }
+        Ok(())
     }
 
     /// [`Genome::validate`], returning on success the enabled genes grouped by target
-    /// ([`Genome::incoming_enabled`]), which the check builds anyway: compiling a genome
-    /// needs both, and builds them once.
+    /// ([`Genome::incoming_enabled`]): compiling a genome needs both, and the cycle check
+    /// of a feed-forward genome reads the same lists, so they are built once.
     pub fn validated_incoming(&self) -> Result<Incoming, GenomeError> {
+        self.check_nodes_and_genes()?;
+        let incoming = self.incoming_enabled();
+        if self.network == NetworkKind::FeedForward {
+            self.refuse_cycles(&incoming)?;
+        }
+        Ok(incoming)
+    }
+
+    /// A feed-forward genome's cycle, as an error.
+    fn refuse_cycles(&self, (offsets, sources): &Incoming) -> Result<(), GenomeError> {
+        match self.find_cycle(offsets, sources) {
+            Some(node) => Err(GenomeError::Cycle(node)),
+            None => Ok(()),
+        }
+    }
+
+    /// Every invariant but the acyclicity of a feed-forward genome.
+    fn check_nodes_and_genes(&self) -> Result<(), GenomeError> {
         let io = (self.num_inputs + self.num_outputs) as usize;
         let io_found = self.nodes.iter().filter(|n| n.kind != NodeKind::Hidden).count();
         if self.nodes.len() < io || io_found != io {
@@ -295,13 +318,7 @@ impl Genome {
                 });
             }
         }
-        let (offsets, sources) = self.incoming_enabled();
-        if self.network == NetworkKind::FeedForward
-            && let Some(node) = self.find_cycle(&offsets, &sources)
-        {
-            return Err(GenomeError::Cycle(node));
-        }
-        Ok((offsets, sources))
+        Ok(())
     }
 
     /// Enabled genes as `(from index, to index)` pairs in node-index space, grouped by

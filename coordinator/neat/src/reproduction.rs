@@ -152,11 +152,12 @@ pub fn canonical(
 ) -> Result<Vec<Genome>, Extinction> {
     stagnation::update(species, scores, generation);
     let keep = stagnation::survivors(species, scores, generation, config);
-    let mut alive: Vec<Species> =
-        std::mem::take(species).into_iter().zip(&keep).filter(|(_, k)| **k).map(|(s, _)| s).collect();
-    if alive.is_empty() {
+    // Checked before the species are moved out, so an extinction leaves them in place.
+    if !keep.contains(&true) {
         return Err(Extinction);
     }
+    let mut alive: Vec<Species> =
+        std::mem::take(species).into_iter().zip(&keep).filter(|(_, k)| **k).map(|(s, _)| s).collect();
     let floor = alive.iter().flat_map(|s| s.members.iter().map(|&m| scores[m])).fold(f64::INFINITY, f64::min);
     let shares: Vec<f64> = alive
         .iter()
