@@ -118,6 +118,7 @@ proptest! {
         config.network = NetworkKind::Recurrent;
         let mut p = Population::new(config, 3, 2, seed);
         let mut cyclic = 0;
+        let mut fed_back = 0;
         for _ in 0..10 {
             tell_all(&mut p, noisy(seed));
             p.advance().unwrap();
@@ -127,6 +128,10 @@ proptest! {
                 prop_assert_eq!(m.genome.validate(), Ok(()));
                 if (Genome { network: NetworkKind::FeedForward, ..m.genome.clone() }).validate().is_err() {
                     cyclic += 1;
+                }
+                // Ids 3 and 4 are the outputs: recurrent genomes may feed them back.
+                if m.genome.connections.iter().any(|c| (3..5).contains(&c.input.0)) {
+                    fed_back += 1;
                 }
                 let json: Genome = serde_json::from_str(&serde_json::to_string(&m.genome).unwrap()).unwrap();
                 prop_assert_eq!(&json, &m.genome);
@@ -141,6 +146,7 @@ proptest! {
             }
         }
         prop_assert!(cyclic > 0, "structural mutation made no cycle or self loop in 10 generations");
+        prop_assert!(fed_back > 0, "no gene leaves an output in 10 generations");
     }
 
     #[test]

@@ -16,7 +16,8 @@ fn genome() -> Genome {
     g
 }
 
-/// The same genome made recurrent: back edges between hidden nodes and self loops.
+/// The same genome made recurrent: back edges between hidden nodes, self loops, and
+/// genes leaving outputs.
 fn recurrent_genome() -> Genome {
     let mut g = genome();
     g.network = NetworkKind::Recurrent;
@@ -35,6 +36,17 @@ fn recurrent_genome() -> Genome {
                 enabled: true,
             });
         }
+    }
+    // Outputs fed back: output 15 to the first hidden node, a loop on output 16.
+    for (from, to) in [(15, hidden[0]), (16, 16)] {
+        innovation += 1;
+        g.insert_connection(ConnectionGene {
+            innovation,
+            input: NodeId(from),
+            output: NodeId(to),
+            weight: -0.4,
+            enabled: true,
+        });
     }
     g.validate().unwrap();
     assert!(Genome { network: NetworkKind::FeedForward, ..g.clone() }.validate().is_err(), "it has cycles");

@@ -4,9 +4,9 @@
 //! innovation number. Node ids `0..num_inputs` are the inputs, the next `num_outputs`
 //! ids the outputs, anything above is hidden. The invariants checked by
 //! [`Genome::validate`] are the ones every operator must keep: no dangling reference and
-//! no duplicate (parallel) gene; a feed-forward genome also has no self loop and an
-//! acyclic graph of enabled genes, while a recurrent one ([`NetworkKind::Recurrent`]) may
-//! hold both.
+//! no duplicate (parallel) gene, no gene into an input; a feed-forward genome also has
+//! no self loop, no gene leaving an output and an acyclic graph of enabled genes, while a
+//! recurrent one ([`NetworkKind::Recurrent`]) may hold all three.
 //! Workers call `validate` on every genome they receive, so a corrupt genome is a
 //! clear error instead of a hung or wrong evaluation.
 
@@ -292,8 +292,8 @@ impl Genome {
             let (Some(from), Some(to)) = (self.node(c.input), self.node(c.output)) else {
                 return bad(format!("refers to a missing node ({} -> {})", c.input, c.output));
             };
-            if from.kind == NodeKind::Output {
-                return bad(format!("starts at output node {}", c.input));
+            if from.kind == NodeKind::Output && self.network == NetworkKind::FeedForward {
+                return bad(format!("starts at output node {} (allowed only in a recurrent genome)", c.input));
             }
             if to.kind == NodeKind::Input {
                 return bad(format!("ends at input node {}", c.output));
@@ -435,9 +435,14 @@ mod tests {
         g.network = NetworkKind::Recurrent;
         assert_eq!(g.validate(), Ok(()));
         assert!(!g.forbids_cycle(NodeId(3), NodeId(3)) && !g.forbids_cycle(NodeId(4), NodeId(3)));
-        let mut bad = g.clone();
-        bad.insert_connection(conn(6, 2, 3));
-        assert!(bad.validate().unwrap_err().to_string().contains("starts at output"), "outputs stay sinks");
+        // An output may feed back too (to a hidden node, or to itself), only when recurrent.
+        let mut fed_back = g.clone();
+        fed_back.insert_connection(conn(6, 2, 3));
+        fed_back.insert_connection(conn(7, 2, 2));
+        assert_eq!(fed_back.validate(), Ok(()));
+        let mut ff = with_hidden();
+        ff.insert_connection(conn(6, 2, 3));
+        assert!(ff.validate().unwrap_err().to_string().contains("starts at output"));
         // The kind is written only when it is not the default.
         let json = serde_json::to_string(&g).unwrap();
         assert!(json.contains(r#""network":"recurrent""#), "{json}");

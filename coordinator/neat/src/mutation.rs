@@ -93,13 +93,17 @@ impl<R: Rng> Mutator<'_, R> {
         }
     }
 
-    /// Adds an enabled gene between two unconnected nodes (source: input or hidden;
-    /// target: hidden or output; the same hidden node, a self loop, only if recurrent).
-    /// A disabled gene for the drawn pair is re-enabled instead
-    /// (not a new innovation). Returns whether the genome changed.
+    /// Adds an enabled gene between two unconnected nodes (source: input or hidden, or
+    /// also an output in a recurrent genome; target: hidden or output; the same node, a
+    /// self loop, only if recurrent). A recurrent genome's outputs are sources because
+    /// that is where recurrent NEAT's first memory grows: a loop on the output, or the
+    /// output fed back to a hidden node (Stanley's DPNV solutions have hardly any hidden
+    /// nodes). A disabled gene for the drawn pair is re-enabled instead (not a new
+    /// innovation). Returns whether the genome changed.
     pub fn add_connection(&mut self, genome: &mut Genome) -> bool {
+        let recurrent = genome.network == NetworkKind::Recurrent;
         let sources: Vec<usize> =
-            (0..genome.nodes.len()).filter(|&i| genome.nodes[i].kind != NodeKind::Output).collect();
+            (0..genome.nodes.len()).filter(|&i| recurrent || genome.nodes[i].kind != NodeKind::Output).collect();
         let targets: Vec<usize> =
             (0..genome.nodes.len()).filter(|&i| genome.nodes[i].kind != NodeKind::Input).collect();
         if sources.is_empty() || targets.is_empty() {
@@ -108,7 +112,7 @@ impl<R: Rng> Mutator<'_, R> {
         for _ in 0..self.config.add_connection_attempts {
             let from = genome.nodes[sources[self.rng.random_range(0..sources.len())]].id;
             let to = genome.nodes[targets[self.rng.random_range(0..targets.len())]].id;
-            let feed_forward = genome.network == NetworkKind::FeedForward;
+            let feed_forward = !recurrent;
             if from == to && feed_forward {
                 continue;
             }
@@ -323,6 +327,12 @@ mod tests {
         let before = full.clone();
         assert!(!m.add_connection(&mut full));
         assert_eq!(full, before);
+        // Recurrent, the same genome has one free pair: the output's loop onto itself.
+        full.network = NetworkKind::Recurrent;
+        assert!(m.add_connection(&mut full));
+        let added = full.connections.last().unwrap();
+        assert_eq!((added.input, added.output), (NodeId(2), NodeId(2)));
+        assert_eq!(full.validate(), Ok(()));
     }
 
     #[test]

@@ -447,12 +447,16 @@ pub fn network(genome: &neatwalk_shared::Genome, input_names: &[String], output_
 
 /// Which genes are recurrent: those closing a cycle of enabled genes (self loops
 /// included), found as the back edges of a depth-first walk that starts from the nodes in
-/// id order and follows genes in innovation order. A feed-forward genome has none.
+/// id order and follows genes in innovation order, and every gene leaving an output
+/// (feedback, which only a recurrent genome holds). A feed-forward genome has none.
 fn recurrent_genes(genome: &neatwalk_shared::Genome) -> Vec<bool> {
     let n = genome.nodes.len();
     let index = |id: neatwalk_shared::NodeId| genome.node_index(id);
+    // A gene leaving an output is feedback whatever the walk would meet (marked below):
+    // kept out of the walk, it cannot turn a forward gene into a back edge.
+    let outputs = genome.num_inputs..genome.num_inputs + genome.num_outputs;
     let mut outgoing: Vec<Vec<(usize, usize)>> = vec![Vec::new(); n];
-    for (k, c) in genome.connections.iter().enumerate().filter(|(_, c)| c.enabled) {
+    for (k, c) in genome.connections.iter().enumerate().filter(|(_, c)| c.enabled && !outputs.contains(&c.input.0)) {
         if let (Some(a), Some(b)) = (index(c.input), index(c.output)) {
             outgoing[a].push((k, b));
         }
@@ -482,6 +486,9 @@ fn recurrent_genes(genome: &neatwalk_shared::Genome) -> Vec<bool> {
                 stack.pop();
             }
         }
+    }
+    for (k, c) in genome.connections.iter().enumerate() {
+        back[k] |= outputs.contains(&c.input.0);
     }
     back
 }
@@ -593,6 +600,23 @@ mod tests {
         assert_eq!(back.iter().filter(|b| **b).count(), 2, "the self loop and one gene of the 2-cycle");
         let svg = network(&g, &names, &outputs);
         assert_eq!(svg.matches("class=\"gene recurrent\"").count(), 2);
+        // Genes leaving an output (15 to hidden 21, a loop on 16) are feedback too, even
+        // where they close no cycle, and leave the columns as they were.
+        let mut fed_back = g.clone();
+        for (k, (a, b)) in [(15, 21), (16, 16)].into_iter().enumerate() {
+            fed_back.insert_connection(ConnectionGene {
+                innovation: next + 3 + k as u64,
+                input: NodeId(a),
+                output: NodeId(b),
+                weight: 0.5,
+                enabled: true,
+            });
+        }
+        assert_eq!(recurrent_genes(&fed_back).iter().filter(|b| **b).count(), 4);
+        let fed_svg = network(&fed_back, &names, &outputs);
+        assert_eq!(fed_svg.matches("class=\"gene recurrent\"").count(), 4);
+        let circles = |svg: &str| svg.lines().filter(|l| l.contains("<circle")).map(str::to_string).collect::<Vec<_>>();
+        assert_eq!(circles(&fed_svg), circles(&svg), "the nodes stay where they were");
         assert_eq!(svg.matches("class=\"gene").count(), g.connections.len());
         assert!(svg.contains("marker-end=\"url(#back)\"") && svg.contains("recurrent gene"), "legend and arrows");
         assert!(recurrent_genes(&ff).iter().all(|b| !b), "a feed-forward genome has none");
