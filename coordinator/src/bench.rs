@@ -34,8 +34,9 @@ pub fn validation_task(name: &str, output_activation: Activation) -> Option<Box<
 }
 
 /// The paper's settings for a task on top of a preset (DPNV: population 1,000,
-/// c3 = 3.0, delta_t = 4.0, as NEAT-BENCHMARKS.md gives them, and recurrent networks,
-/// which carry the velocities the inputs lack).
+/// c3 = 3.0, delta_t = 4.0, as NEAT-BENCHMARKS.md gives them, recurrent networks, which
+/// carry the velocities the inputs lack, and the delta coding of Stanley's code, which
+/// the paper's runs had: after 20 generations without a better best).
 pub fn paper_config(task: &str, preset: Preset) -> NeatConfig {
     let mut c = NeatConfig::preset(preset);
     if task == "dpnv" && preset == Preset::Canonical {
@@ -43,6 +44,7 @@ pub fn paper_config(task: &str, preset: Preset) -> NeatConfig {
         c.weight_coefficient = 3.0;
         c.compatibility_threshold = 4.0;
         c.network = neatwalk_shared::NetworkKind::Recurrent;
+        c.population_stagnation_generations = 20;
     }
     c
 }

@@ -63,7 +63,10 @@ proptest! {
         // A fitness that is a function of the genome alone: the best can only stay or rise.
         let preset = if reference { Preset::Reference } else { Preset::Canonical };
         let fitness = |g: &Genome| g.connections.iter().map(|c| c.weight.abs().min(3.0)).sum::<f64>() - g.hidden_count() as f64;
-        let mut p = Population::new(busy_config(preset), 3, 2, seed);
+        let mut config = busy_config(preset);
+        // Half the cases also breed a stalled population from its two best champions.
+        config.population_stagnation_generations = if seed % 2 == 0 { 2 } else { 0 };
+        let mut p = Population::new(config, 3, 2, seed);
         let mut best = f64::NEG_INFINITY;
         for _ in 0..12 {
             tell_all(&mut p, |_, g| fitness(g));
@@ -379,4 +382,55 @@ fn target_species_holds_the_count_near_its_target() {
     tell_all(&mut q, noisy(11));
     q.advance().unwrap();
     assert_eq!(q.threshold(), 3.0);
+}
+
+#[test]
+fn a_stalled_population_is_bred_from_its_two_best_champions() {
+    use std::collections::BTreeSet;
+    let mut config = busy_config(Preset::Canonical);
+    config.compatibility_threshold = 0.5; // several species
+    config.population_stagnation_generations = 3;
+    let mut p = Population::new(config, 4, 2, 5);
+    // Generation 0 holds the best ever; every later one scores below it.
+    let lower = |id: u64, g: &Genome| noisy(5)(id, g) - 1000.0;
+    tell_all(&mut p, noisy(5));
+    p.advance().unwrap();
+    for _ in 1..3 {
+        tell_all(&mut p, lower);
+        p.advance().unwrap();
+    }
+    // Generation 3: three generations without a better best.
+    tell_all(&mut p, lower);
+    assert!(p.species().len() >= 2, "{}", p.species().len());
+    let fit = |i: usize| p.members()[i].fitness.unwrap();
+    let mut champions: Vec<(f64, Genome)> = p
+        .species()
+        .iter()
+        .map(|s| {
+            let best = s.members.iter().copied().reduce(|b, m| if fit(m) > fit(b) { m } else { b }).unwrap();
+            (fit(best), p.members()[best].genome.clone())
+        })
+        .collect();
+    champions.sort_by(|a, b| b.0.total_cmp(&a.0));
+    p.advance().unwrap();
+    let next: Vec<&Genome> = p.members().iter().map(|m| &m.genome).collect();
+    assert_eq!(next.len(), 30);
+    let innovations = |g: &Genome| g.connections.iter().map(|c| c.innovation).collect::<BTreeSet<_>>();
+    for (block, champion) in [(0..15, &champions[0].1), (15..30, &champions[1].1)] {
+        // Each half opens with its champion unchanged, then mutants of it alone: the same
+        // nodes, its genes (weights mutated) and at most one new one.
+        assert_eq!(next[block.start], champion);
+        assert!(next[block.clone()].iter().skip(1).any(|g| *g != champion), "only copies");
+        for g in &next[block] {
+            assert_eq!(g.nodes, champion.nodes);
+            assert!(innovations(champion).is_subset(&innovations(g)));
+            assert!(innovations(g).len() <= innovations(champion).len() + 1);
+        }
+    }
+    // The count starts again: the next generation is bred as usual, and its new nodes
+    // (add node is 0.3 here) are something no champion's mutant has.
+    tell_all(&mut p, lower);
+    p.advance().unwrap();
+    let most = champions[0].1.nodes.len().max(champions[1].1.nodes.len());
+    assert!(p.members().iter().any(|m| m.genome.nodes.len() > most));
 }

@@ -191,6 +191,14 @@ pub struct NeatConfig {
     pub stagnation_generations: u32,
     /// Canonical scheme: this many best species are never removed for stagnation.
     pub species_elitism: usize,
+    /// Canonical scheme, Stanley's "delta coding": when the population's best has not
+    /// improved for this many generations, the next generation is bred from the two
+    /// species with the best champions only, half each, every child a mutant of its
+    /// species' champion (one copied unchanged), and the count starts again. Stanley's
+    /// code uses `dropoff_age + 5` = 20. 0: off. (Absent from states saved before it
+    /// existed: off.)
+    #[serde(default)]
+    pub population_stagnation_generations: u32,
     /// The best genome of a generation is copied unchanged into the next (both schemes;
     /// the reference scheme always keeps it among its survivors). Canonical NEAT's
     /// per-species elitism alone loses it when its species is small.
@@ -278,6 +286,7 @@ impl NeatConfig {
                 fitness_sharing: false,
                 stagnation_generations: 15,
                 species_elitism: 1,
+                population_stagnation_generations: 0,
                 keep_champion: true,
                 elitism: 1,
                 elitism_min_species_size: 6,
@@ -331,6 +340,7 @@ impl NeatConfig {
                 fitness_sharing: true,
                 stagnation_generations: 15,
                 species_elitism: 1,
+                population_stagnation_generations: 0,
                 keep_champion: true,
                 elitism: 1,
                 elitism_min_species_size: 6,
@@ -469,6 +479,7 @@ impl NeatConfig {
         count("max_population", self.max_population, 1, 100_000)?;
         count("stagnation_generations", self.stagnation_generations as usize, 1, 1_000_000)?;
         count("species_elitism", self.species_elitism, 0, 100_000)?;
+        count("population_stagnation_generations", self.population_stagnation_generations as usize, 0, 1_000_000)?;
         count("elitism", self.elitism, 0, 100_000)?;
         count("elitism_min_species_size", self.elitism_min_species_size, 1, 100_000)?;
         Ok(())

@@ -90,6 +90,10 @@ pub struct Population {
     /// `None`: the configured one (states saved before adaptive speciation read so).
     #[serde(default)]
     threshold: Option<f64>,
+    /// The generation in which `best` last improved, or in which delta coding last ran
+    /// (`population_stagnation_generations`; states saved before it existed read 0).
+    #[serde(default)]
+    best_improved: u64,
 }
 
 /// Node ids and innovation numbers of a seed genome must stay below this (2^24: far above
@@ -113,6 +117,7 @@ impl Population {
             next_species_id: 0,
             best: None,
             threshold: None,
+            best_improved: 0,
         };
         let genomes = p.fresh_genomes(num_inputs, num_outputs);
         p.open_generation(genomes);
@@ -159,6 +164,7 @@ impl Population {
             next_species_id: 0,
             best: None,
             threshold: None,
+            best_improved: 0,
         };
         p.open_generation(genomes);
         Ok(p)
@@ -341,7 +347,11 @@ impl Population {
         let best_fitness = best.fitness.expect("complete");
         if self.best.as_ref().is_none_or(|(_, f)| self.score(best_fitness) > self.score(*f)) {
             self.best = Some((best, best_fitness));
+            self.best_improved = self.generation;
         }
+        let stalled = self.config.reproduction == ReproductionScheme::Canonical
+            && self.config.population_stagnation_generations > 0
+            && self.generation - self.best_improved >= u64::from(self.config.population_stagnation_generations);
         let scores: Vec<f64> = self.members.iter().map(|m| self.score(m.fitness.expect("complete"))).collect();
         let members = std::mem::take(&mut self.members);
         let genomes: Vec<&Genome> = members.iter().map(|m| &m.genome).collect();
@@ -354,6 +364,23 @@ impl Population {
                 &mut self.registry,
                 &mut self.rng,
             )),
+            ReproductionScheme::Canonical if stalled => {
+                tracing::info!(
+                    generation = self.generation,
+                    since = self.best_improved,
+                    "the population's best has stalled: breeding from the two best species (delta coding)"
+                );
+                self.best_improved = self.generation;
+                Ok(reproduction::delta_coding(
+                    &genomes,
+                    &scores,
+                    &mut self.species,
+                    &self.config,
+                    &mut self.registry,
+                    &mut self.rng,
+                    self.generation,
+                ))
+            }
             ReproductionScheme::Canonical => reproduction::canonical(
                 &genomes,
                 &scores,

@@ -232,6 +232,62 @@ pub fn canonical(
     Ok(next)
 }
 
+/// Stanley's delta coding, for a population whose best has stalled
+/// (`population_stagnation_generations`): the two species with the best champions (ties:
+/// the older) get the whole next generation, `population_size - population_size / 2` and
+/// `population_size / 2` children (a lone species gets all), every child a copy of its
+/// species' champion: the first unchanged, the others with every weight mutated or, one
+/// in five when `add_connection_prob > 0`, a new connection instead (the biases mutated
+/// with `bias_mutate_prob`, as in [`Mutator`]'s canonical step). The two species' stagnation
+/// clocks restart; every other species ends.
+pub fn delta_coding(
+    genomes: &[&Genome],
+    scores: &[f64],
+    species: &mut Vec<Species>,
+    config: &NeatConfig,
+    registry: &mut InnovationRegistry,
+    rng: &mut impl Rng,
+    generation: u64,
+) -> Vec<Genome> {
+    stagnation::update(species, scores, generation);
+    let champions: Vec<usize> = species.iter().map(|s| ranked(s, scores)[0]).collect();
+    let mut order: Vec<usize> = (0..species.len()).collect();
+    order.sort_by(|&a, &b| scores[champions[b]].total_cmp(&scores[champions[a]]).then(a.cmp(&b)));
+    order.truncate(2);
+    let half = config.population_size / 2;
+    let quotas = if order.len() == 2 { [config.population_size - half, half] } else { [config.population_size, 0] };
+    let mut next = Vec::with_capacity(config.population_size);
+    let mut mutator = Mutator { config, registry, rng };
+    for (&si, &quota) in order.iter().zip(&quotas) {
+        let champion = genomes[champions[si]];
+        for k in 0..quota {
+            let mut child = champion.clone();
+            if k > 0 {
+                if config.add_connection_prob > 0.0 && mutator.rng.random_bool(0.2) {
+                    mutator.add_connection(&mut child);
+                } else {
+                    mutator.mutate_all_weights(&mut child);
+                    if mutator.rng.random_bool(config.bias_mutate_prob) {
+                        mutator.mutate_biases(&mut child);
+                    }
+                }
+            }
+            next.push(child);
+        }
+    }
+    let mut old: Vec<Option<Species>> = std::mem::take(species).into_iter().map(Some).collect();
+    let mut kept: Vec<Species> = Vec::with_capacity(order.len());
+    for &si in &order {
+        let mut s = old[si].take().expect("each species once");
+        s.last_improved = generation;
+        let m = s.members[mutator.rng.random_range(0..s.members.len())];
+        s.representative = genomes[m].clone();
+        kept.push(s);
+    }
+    *species = kept;
+    next
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
