@@ -434,3 +434,18 @@ fn a_stalled_population_is_bred_from_its_two_best_champions() {
     let most = champions[0].1.nodes.len().max(champions[1].1.nodes.len());
     assert!(p.members().iter().any(|m| m.genome.nodes.len() > most));
 }
+
+#[test]
+fn a_stored_state_with_a_stagnation_count_ahead_of_its_generation_still_advances() {
+    let mut config = busy_config(Preset::Canonical);
+    config.population_stagnation_generations = 2;
+    let mut p = Population::new(config, 3, 2, 4);
+    tell_all(&mut p, noisy(4));
+    p.advance().unwrap();
+    let json = p.to_json();
+    assert!(json.contains(r#""best_improved":0"#), "{json}");
+    let mut forged = Population::from_json(&json.replace(r#""best_improved":0"#, r#""best_improved":999"#)).unwrap();
+    // Below generation 0's best, so the count is not reset before it is read.
+    tell_all(&mut forged, |_, _| -1000.0);
+    assert_eq!(forged.advance().unwrap().generation, 1);
+}

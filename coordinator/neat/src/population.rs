@@ -351,7 +351,9 @@ impl Population {
         }
         let stalled = self.config.reproduction == ReproductionScheme::Canonical
             && self.config.population_stagnation_generations > 0
-            && self.generation - self.best_improved >= u64::from(self.config.population_stagnation_generations);
+            // Saturating: a stored state whose count lies ahead of its generation is not stalled.
+            && self.generation.saturating_sub(self.best_improved)
+                >= u64::from(self.config.population_stagnation_generations);
         let scores: Vec<f64> = self.members.iter().map(|m| self.score(m.fitness.expect("complete"))).collect();
         let members = std::mem::take(&mut self.members);
         let genomes: Vec<&Genome> = members.iter().map(|m| &m.genome).collect();
