@@ -33,6 +33,48 @@ pub struct Summary {
     pub walked: usize,
 }
 
+/// One held-out episode, a row of `coordinator evaluate --episodes-csv`: which episodes a
+/// controller fails, to set beside another controller's on the same held-out seeds.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct EpisodeRow {
+    /// Index into the held-out seed set (`neatwalk_shared::seed::test_seed`).
+    pub episode: usize,
+    pub fell: bool,
+    pub seconds_survived: f64,
+    pub distance: f64,
+    pub walked: bool,
+    pub fitness: f64,
+}
+
+impl EpisodeRow {
+    /// The rows of episodes given in episode order. Metrics an episode lacks count as 0.
+    pub fn rows(episodes: &[Evaluation]) -> Vec<EpisodeRow> {
+        let metric = |e: &Evaluation, name: &str| e.metrics.get(name).copied().unwrap_or(0.0);
+        episodes
+            .iter()
+            .enumerate()
+            .map(|(episode, e)| EpisodeRow {
+                episode,
+                fell: metric(e, "fell") > 0.5,
+                seconds_survived: metric(e, "seconds_survived"),
+                distance: metric(e, "distance"),
+                walked: metric(e, "walked") > 0.5,
+                fitness: e.fitness,
+            })
+            .collect()
+    }
+
+    /// Writes `rows` as CSV with a header.
+    pub fn write_all(path: &std::path::Path, rows: &[EpisodeRow]) -> Result<(), csv::Error> {
+        let mut out = csv::Writer::from_path(path)?;
+        for row in rows {
+            out.serialize(row)?;
+        }
+        out.flush()?;
+        Ok(())
+    }
+}
+
 /// Summarises episodes (in any order). Metrics an episode lacks count as 0.
 pub fn summarise(episodes: &[Evaluation]) -> Summary {
     let metric =
@@ -183,6 +225,22 @@ mod tests {
         assert_eq!(t.lines().count(), 3);
         assert!(t.lines().nth(2).unwrap().split_whitespace().collect::<Vec<_>>()[..2] == ["4", "2"]);
         assert!(s.html().contains("<td>1.75</td>"));
+    }
+
+    #[test]
+    fn episode_rows_keep_the_episode_order_and_read_back() {
+        let eps = [episode(1.0, 8.0, 3.0, false, true), episode(0.2, 1.5, -0.1, true, false)];
+        let rows = EpisodeRow::rows(&eps);
+        assert_eq!(
+            rows[1],
+            EpisodeRow { episode: 1, fell: true, seconds_survived: 1.5, distance: -0.1, walked: false, fitness: 0.2 }
+        );
+        let path = std::env::temp_dir().join(format!("neatwalk-episodes-{}.csv", std::process::id()));
+        EpisodeRow::write_all(&path, &rows).unwrap();
+        let back: Vec<EpisodeRow> =
+            csv::Reader::from_path(&path).unwrap().deserialize().collect::<Result<_, _>>().unwrap();
+        std::fs::remove_file(&path).unwrap();
+        assert_eq!(back, rows);
     }
 
     #[test]

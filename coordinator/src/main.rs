@@ -6,7 +6,7 @@ use neatwalk_coordinator::auth::{Tokens, load_token};
 use neatwalk_coordinator::client::{Client, print_summary, read_experiment};
 use neatwalk_coordinator::embedded::{run_embedded, run_embedded_many};
 use neatwalk_coordinator::experiment::Experiment;
-use neatwalk_coordinator::generalisation::{evaluation_experiment, summarise};
+use neatwalk_coordinator::generalisation::{EpisodeRow, evaluation_experiment, summarise};
 use neatwalk_coordinator::records::BestRecord;
 use neatwalk_coordinator::server::{ServeOptions, serve};
 use std::path::PathBuf;
@@ -154,6 +154,10 @@ enum Command {
         /// Threads per embedded worker (default: cores / workers).
         #[arg(long)]
         threads: Option<usize>,
+        /// Also write one CSV row per episode (episode, fell, seconds_survived, distance,
+        /// walked, fitness) to this file.
+        #[arg(long)]
+        episodes_csv: Option<PathBuf>,
     },
     /// Overlay the best-fitness curves of several results folders and print a table.
     Compare {
@@ -307,7 +311,7 @@ async fn main() -> anyhow::Result<()> {
             std::fs::write(out, serde_json::to_string_pretty(&record)?)?;
             eprintln!("best genome (fitness {}) written to {}", record.fitness, out.display());
         }
-        Command::Evaluate { ref genome, ref experiment, episodes, ref sets, workers, threads } => {
+        Command::Evaluate { ref genome, ref experiment, episodes, ref sets, workers, threads, ref episodes_csv } => {
             let text = std::fs::read_to_string(genome).with_context(|| format!("cannot read {}", genome.display()))?;
             let g = BestRecord::read_genome(&text).map_err(|e| anyhow::anyhow!("{}: {e}", genome.display()))?;
             let source = read_experiment(experiment, None)?;
@@ -317,6 +321,10 @@ async fn main() -> anyhow::Result<()> {
             let remote = token.as_deref().map(|t| (addr.as_str(), t, cli.tls_ca.as_deref()));
             let results = neatwalk_coordinator::embedded::evaluate(&eval, remote, workers, threads).await?;
             let summary = summarise(&results);
+            if let Some(path) = episodes_csv {
+                EpisodeRow::write_all(path, &EpisodeRow::rows(&results))
+                    .with_context(|| format!("cannot write {}", path.display()))?;
+            }
             print!("{}", summary.table());
             println!("{}", serde_json::to_string(&summary)?);
         }
