@@ -229,6 +229,26 @@ fn a_short_recurrent_xor_run_solves() {
 }
 
 #[test]
+fn mate_only_children_carry_their_parents_weights_unmutated() {
+    let mut c = NeatConfig::preset(Preset::Canonical);
+    c.population_size = 30;
+    c.mutation_only_prob = 0.0;
+    c.interspecies_mating_prob = 0.0;
+    let weights = |p: &Population| -> Vec<(u64, f64)> {
+        p.members().iter().flat_map(|m| m.genome.connections.iter().map(|g| (g.innovation, g.weight))).collect()
+    };
+    for (mate_only, unmutated) in [(1.0, true), (0.0, false)] {
+        c.mate_only_prob = mate_only;
+        let mut p = Population::new(c.clone(), 3, 1, 2);
+        let parents = weights(&p);
+        tell_all(&mut p, noisy(2));
+        p.advance().unwrap();
+        let all_inherited = weights(&p).iter().all(|g| parents.contains(g));
+        assert_eq!(all_inherited, unmutated, "mate_only_prob = {mate_only}");
+    }
+}
+
+#[test]
 fn tell_refuses_bad_answers_without_side_effects() {
     let mut p = Population::new(NeatConfig::preset(Preset::Reference), 2, 1, 1);
     let id = p.members()[0].id;

@@ -215,6 +215,15 @@ pub struct NeatConfig {
     /// Canonical scheme: probability that a crossover takes its second parent from
     /// another species.
     pub interspecies_mating_prob: f64,
+    /// Probability that a crossover averages the weights (and biases) of
+    /// matching genes instead of taking each from either parent. Stanley's code: 0.4.
+    /// (Absent from states saved before it existed: 0.)
+    #[serde(default)]
+    pub crossover_average_prob: f64,
+    /// Canonical scheme: probability that a child of crossover is left unmutated.
+    /// Stanley's code: 0.2. (Absent from states saved before it existed: 0.)
+    #[serde(default)]
+    pub mate_only_prob: f64,
     /// A gene disabled in either parent is disabled in the child with this probability.
     pub disable_inherit_prob: f64,
     /// Canonical scheme: restart from a fresh population if every species goes extinct
@@ -293,6 +302,8 @@ impl NeatConfig {
                 survival_threshold: 0.2,
                 mutation_only_prob: 0.25,
                 interspecies_mating_prob: 0.0,
+                crossover_average_prob: 0.0,
+                mate_only_prob: 0.0,
                 disable_inherit_prob: 0.5,
                 reset_on_extinction: true,
             },
@@ -347,6 +358,8 @@ impl NeatConfig {
                 survival_threshold: 0.2,
                 mutation_only_prob: 0.25,
                 interspecies_mating_prob: 0.001,
+                crossover_average_prob: 0.0,
+                mate_only_prob: 0.0,
                 disable_inherit_prob: 0.75,
                 reset_on_extinction: true,
             },
@@ -445,6 +458,8 @@ impl NeatConfig {
             ("survival_threshold", self.survival_threshold),
             ("mutation_only_prob", self.mutation_only_prob),
             ("interspecies_mating_prob", self.interspecies_mating_prob),
+            ("crossover_average_prob", self.crossover_average_prob),
+            ("mate_only_prob", self.mate_only_prob),
             ("disable_inherit_prob", self.disable_inherit_prob),
         ] {
             prob(k, v)?;

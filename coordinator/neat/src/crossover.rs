@@ -2,7 +2,8 @@
 //!
 //! The fitter parent (dominant) fixes the structure: its disjoint and excess genes are
 //! inherited, the recessive parent's are not; matching genes (same innovation) take their
-//! weight from either parent with p = 0.5. A gene disabled in either parent is disabled in
+//! weight from either parent with p = 0.5, or, in `crossover_average_prob` of crossovers
+//! (Stanley's "multipoint average"), the mean of the two. A gene disabled in either parent is disabled in
 //! the child with `disable_inherit_prob`. Because the child's genes are exactly the
 //! dominant's, the only way to get a cycle is to enable a gene the dominant had disabled;
 //! such genes are enabled one at a time and, in a feed-forward genome, only when that keeps
@@ -15,6 +16,8 @@ use rand::Rng;
 /// The child of `dominant` (the fitter parent) and `recessive`.
 pub fn crossover(dominant: &Genome, recessive: &Genome, config: &NeatConfig, rng: &mut impl Rng) -> Genome {
     let mut child = dominant.clone();
+    // No draw when averaging is off: the runs before the option stay bit for bit.
+    let average = config.crossover_average_prob > 0.0 && rng.random_bool(config.crossover_average_prob);
     let mut newly_enabled = Vec::new();
     let mut j = 0;
     for (i, gene) in child.connections.iter_mut().enumerate() {
@@ -24,7 +27,9 @@ pub fn crossover(dominant: &Genome, recessive: &Genome, config: &NeatConfig, rng
         let Some(other) = recessive.connections.get(j).filter(|o| o.innovation == gene.innovation) else {
             continue;
         };
-        if rng.random_bool(0.5) {
+        if average {
+            gene.weight = (gene.weight + other.weight) / 2.0;
+        } else if rng.random_bool(0.5) {
             gene.weight = other.weight;
         }
         let enabled =
@@ -46,10 +51,12 @@ pub fn crossover(dominant: &Genome, recessive: &Genome, config: &NeatConfig, rng
         while k < recessive.nodes.len() && recessive.nodes[k].id < node.id {
             k += 1;
         }
-        if let Some(other) = recessive.nodes.get(k).filter(|o| o.id == node.id)
-            && rng.random_bool(0.5)
-        {
-            node.bias = other.bias;
+        if let Some(other) = recessive.nodes.get(k).filter(|o| o.id == node.id) {
+            if average {
+                node.bias = (node.bias + other.bias) / 2.0;
+            } else if rng.random_bool(0.5) {
+                node.bias = other.bias;
+            }
         }
     }
     child
@@ -119,5 +126,35 @@ mod tests {
             assert!(child.connections[0].enabled);
             assert!(!child.connections[1].enabled);
         }
+    }
+
+    #[test]
+    fn averaging_crossover_takes_the_mean_of_matching_genes() {
+        let mut a = Genome::empty(2, 1, Activation::Sigmoid);
+        a.insert_connection(conn(0, 0, 2, 1.0, true));
+        a.insert_connection(conn(1, 1, 2, 0.5, true));
+        a.nodes[2].bias = 0.4;
+        let mut b = Genome::empty(2, 1, Activation::Sigmoid);
+        b.insert_connection(conn(0, 0, 2, -2.0, true));
+        b.nodes[2].bias = -0.2;
+        let mut config = NeatConfig::preset(Preset::Canonical);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        config.crossover_average_prob = 1.0;
+        for _ in 0..10 {
+            let child = crossover(&a, &b, &config, &mut rng);
+            assert_eq!(child.connections[0].weight, -0.5, "the mean of a matching gene");
+            assert_eq!(child.connections[1].weight, 0.5, "a disjoint gene as the dominant's");
+            assert!((child.nodes[2].bias - 0.1).abs() < 1e-15);
+        }
+        // Off, no draw is made for it: the stream of random numbers is the one before.
+        config.crossover_average_prob = 0.0;
+        let (mut r1, mut r2) = (ChaCha8Rng::seed_from_u64(8), ChaCha8Rng::seed_from_u64(8));
+        let child = crossover(&a, &b, &config, &mut r1);
+        assert!([1.0, -2.0].contains(&child.connections[0].weight));
+        // One draw per matching gene and per matching node, none more.
+        for _ in 0..1 + a.nodes.len() {
+            r2.random_bool(0.5);
+        }
+        assert_eq!(r1.random::<u64>(), r2.random::<u64>());
     }
 }

@@ -209,7 +209,13 @@ pub fn canonical(
                 let a_first = scores[a] > scores[b]
                     || (scores[a] == scores[b] && genomes[a].connections.len() <= genomes[b].connections.len());
                 let (dom, rec) = if a_first { (a, b) } else { (b, a) };
-                crossover(genomes[dom], genomes[rec], config, mutator.rng)
+                let child = crossover(genomes[dom], genomes[rec], config, mutator.rng);
+                // Stanley's "mate only": no draw when off, so runs before it stay bit for bit.
+                if config.mate_only_prob > 0.0 && mutator.rng.random_bool(config.mate_only_prob) {
+                    next.push(child);
+                    continue;
+                }
+                child
             };
             mutator.mutate(&mut child);
             next.push(child);
