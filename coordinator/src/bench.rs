@@ -7,7 +7,7 @@ use neatwalk_eval::double_pole::DoublePole;
 use neatwalk_eval::parallel::map_in_order;
 use neatwalk_eval::xor::Xor;
 use neatwalk_neat::{NeatConfig, Population, Preset};
-use neatwalk_shared::{Activation, Network, Task};
+use neatwalk_shared::{Activation, Evaluation, Network, Task};
 use std::time::Instant;
 
 /// The outcome of one seeded run.
@@ -35,8 +35,9 @@ pub fn validation_task(name: &str, output_activation: Activation) -> Option<Box<
 
 /// The paper's settings for a task on top of a preset (DPNV: population 1,000,
 /// c3 = 3.0, delta_t = 4.0, as NEAT-BENCHMARKS.md gives them, recurrent networks, which
-/// carry the velocities the inputs lack, and the delta coding of Stanley's code, which
-/// the paper's runs had: after 20 generations without a better best).
+/// carry the velocities the inputs lack, and from Stanley's code, which the paper's runs
+/// had: the delta coding after 20 generations without a better best, and its mating mix,
+/// 40 % of crossovers averaging matching weights and 20 % of their children unmutated).
 pub fn paper_config(task: &str, preset: Preset) -> NeatConfig {
     let mut c = NeatConfig::preset(preset);
     if task == "dpnv" && preset == Preset::Canonical {
@@ -45,6 +46,8 @@ pub fn paper_config(task: &str, preset: Preset) -> NeatConfig {
         c.compatibility_threshold = 4.0;
         c.network = neatwalk_shared::NetworkKind::Recurrent;
         c.population_stagnation_generations = 20;
+        c.crossover_average_prob = 0.4;
+        c.mate_only_prob = 0.2;
     }
     c
 }
@@ -59,13 +62,12 @@ pub fn run_once(task: &dyn Task, config: &NeatConfig, seed: u64, max_evaluations
     loop {
         let results = evaluate_generation(&mut population, task, 1);
         evaluations += results.len() as u64;
-        // The fittest member that claims a solution is verified (DPNV: 100,000 steps and
-        // the 625-start generalisation test).
-        let candidate = results
-            .iter()
-            .filter(|(_, e)| e.solved)
-            .max_by(|a, b| a.1.fitness.total_cmp(&b.1.fitness).then(b.0.cmp(&a.0)));
-        if let Some((id, e)) = candidate {
+        let candidate = if task.name() == "dpnv" {
+            species_champion_to_check(&population, &results)
+        } else {
+            fittest_claiming_solution(&results)
+        };
+        if let Some((id, e)) = candidate.filter(|(_, e)| e.solved) {
             let member = population.member(*id).expect("member");
             let mut net = Network::compile(&member.genome).expect("valid");
             let verified = task.verify_solution(&mut net, e);
@@ -113,6 +115,42 @@ pub fn run_once(task: &dyn Task, config: &NeatConfig, seed: u64, max_evaluations
             "generation"
         );
     }
+}
+
+/// The candidate checked on XOR and DPV: the fittest member that claims a solution (their
+/// claims need no further check).
+pub fn fittest_claiming_solution(results: &[(u64, Evaluation)]) -> Option<&(u64, Evaluation)> {
+    results.iter().filter(|(_, e)| e.solved).max_by(|a, b| a.1.fitness.total_cmp(&b.1.fitness).then(b.0.cmp(&a.0)))
+}
+
+/// The one genome per generation that Stanley's DPNV code puts to the 100,000-step and
+/// generalisation tests: the champion of the fittest species whose best rose this
+/// generation, or of the fittest species when none rose. Checking the top genome alone
+/// tests the same lineage again and again once it balances without generalising; this
+/// rule moves on to other species, at one check per generation all the same.
+pub fn species_champion_to_check<'r>(
+    population: &Population,
+    results: &'r [(u64, Evaluation)],
+) -> Option<&'r (u64, Evaluation)> {
+    let fitness_of = |index: usize| {
+        let id = population.members()[index].id;
+        results.binary_search_by_key(&id, |(i, _)| *i).ok().map(|r| &results[r])
+    };
+    let mut champions: Vec<(&(u64, Evaluation), bool)> = population
+        .species()
+        .iter()
+        .filter_map(|s| {
+            let champion = s
+                .members
+                .iter()
+                .filter_map(|&m| fitness_of(m))
+                .max_by(|a, b| a.1.fitness.total_cmp(&b.1.fitness).then(b.0.cmp(&a.0)))?;
+            let rose = s.best_score.is_none_or(|best| champion.1.fitness > best);
+            Some((champion, rose))
+        })
+        .collect();
+    champions.sort_by(|a, b| b.0.1.fitness.total_cmp(&a.0.1.fitness).then(a.0.0.cmp(&b.0.0)));
+    champions.iter().find(|(_, rose)| *rose).or(champions.first()).map(|(c, _)| *c)
 }
 
 /// Runs `runs` seeded runs (seeds `first_seed..`) on `threads` threads; outcomes in seed order.

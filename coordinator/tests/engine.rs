@@ -229,6 +229,44 @@ fn a_short_recurrent_xor_run_solves() {
 }
 
 #[test]
+fn dpnv_checks_the_champion_of_the_fittest_species_that_rose() {
+    use neatwalk_coordinator::bench::{fittest_claiming_solution, species_champion_to_check};
+    use neatwalk_shared::Evaluation;
+    let mut c = NeatConfig::preset(Preset::Canonical);
+    c.population_size = 60;
+    c.compatibility_threshold = 0.3;
+    let mut p = Population::new(c, 3, 1, 4);
+    let answer = |p: &Population, f: &dyn Fn(u64, u64) -> f64| -> Vec<(u64, Evaluation)> {
+        p.members().iter().map(|m| (m.id, Evaluation::new(f(m.id, m.species), true))).collect()
+    };
+    // Generation 0: no species has a best yet, so every one rose: the fittest genome.
+    // Near-equal scores: every species of generation 0 breeds into generation 1.
+    let first = answer(&p, &|id, _| 100.0 + id as f64 * 1e-3);
+    let top = first.iter().map(|(id, _)| *id).max().unwrap();
+    assert_eq!(species_champion_to_check(&p, &first).unwrap().0, top);
+    for (id, e) in &first {
+        p.tell(*id, e.fitness).unwrap();
+    }
+    p.advance().unwrap();
+    // Generation 1: the species with the highest best repeats it (the fittest genome, but
+    // no rise); another old species beats its own best, below it; the rest score 0.
+    let mut old: Vec<(u64, f64)> = p.species().iter().filter_map(|s| Some((s.id, s.best_score?))).collect();
+    old.sort_by(|a, b| b.1.total_cmp(&a.1));
+    assert!(old.len() >= 2, "the test needs two species that lived through generation 0: {old:?}");
+    let ((flat, flat_best), (rising, rising_best)) = (old[0], old[1]);
+    let rising_score = (flat_best + rising_best) / 2.0;
+    let first_of = |species: u64| p.members().iter().find(|m| m.species == species).unwrap().id;
+    let (flat_champion, rising_champion) = (first_of(flat), first_of(rising));
+    let second = answer(&p, &|id, _| match id {
+        _ if id == flat_champion => flat_best,
+        _ if id == rising_champion => rising_score,
+        _ => 0.0,
+    });
+    assert_eq!(fittest_claiming_solution(&second).unwrap().0, flat_champion);
+    assert_eq!(species_champion_to_check(&p, &second).unwrap().0, rising_champion);
+}
+
+#[test]
 fn mate_only_children_carry_their_parents_weights_unmutated() {
     let mut c = NeatConfig::preset(Preset::Canonical);
     c.population_size = 30;
