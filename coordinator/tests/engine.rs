@@ -236,12 +236,12 @@ fn dpnv_checks_the_champion_of_the_fittest_species_that_rose() {
     c.population_size = 60;
     c.compatibility_threshold = 0.3;
     let mut p = Population::new(c, 3, 1, 4);
-    let answer = |p: &Population, f: &dyn Fn(u64, u64) -> f64| -> Vec<(u64, Evaluation)> {
-        p.members().iter().map(|m| (m.id, Evaluation::new(f(m.id, m.species), true))).collect()
+    let answer = |p: &Population, f: &dyn Fn(u64) -> f64| -> Vec<(u64, Evaluation)> {
+        p.members().iter().map(|m| (m.id, Evaluation::new(f(m.id), true))).collect()
     };
-    // Generation 0: no species has a best yet, so every one rose: the fittest genome.
-    // Near-equal scores: every species of generation 0 breeds into generation 1.
-    let first = answer(&p, &|id, _| 100.0 + id as f64 * 1e-3);
+    // Generation 0: no species has a best yet, so every one rose: the fittest genome. The
+    // scores are near-equal so that every species of generation 0 breeds into the next.
+    let first = answer(&p, &|id| 100.0 + id as f64 * 1e-3);
     let top = first.iter().map(|(id, _)| *id).max().unwrap();
     assert_eq!(species_champion_to_check(&p, &first).unwrap().0, top);
     for (id, e) in &first {
@@ -257,7 +257,7 @@ fn dpnv_checks_the_champion_of_the_fittest_species_that_rose() {
     let rising_score = (flat_best + rising_best) / 2.0;
     let first_of = |species: u64| p.members().iter().find(|m| m.species == species).unwrap().id;
     let (flat_champion, rising_champion) = (first_of(flat), first_of(rising));
-    let second = answer(&p, &|id, _| match id {
+    let second = answer(&p, &|id| match id {
         _ if id == flat_champion => flat_best,
         _ if id == rising_champion => rising_score,
         _ => 0.0,

@@ -3,11 +3,12 @@
 //! The fitter parent (dominant) fixes the structure: its disjoint and excess genes are
 //! inherited, the recessive parent's are not; matching genes (same innovation) take their
 //! weight from either parent with p = 0.5, or, in `crossover_average_prob` of crossovers
-//! (Stanley's "multipoint average"), the mean of the two. A gene disabled in either parent is disabled in
-//! the child with `disable_inherit_prob`. Because the child's genes are exactly the
-//! dominant's, the only way to get a cycle is to enable a gene the dominant had disabled;
-//! such genes are enabled one at a time and, in a feed-forward genome, only when that keeps
-//! the graph acyclic. The child has the dominant's network kind.
+//! (Stanley's "multipoint average"), the mean of the two. A gene disabled in either
+//! parent is disabled in the child with `disable_inherit_prob`. Because the child's genes
+//! are exactly the dominant's, the only way to get a cycle is to enable a gene the
+//! dominant had disabled; such genes are enabled one at a time and, in a feed-forward
+//! genome, only when that keeps the graph acyclic. The child has the dominant's network
+//! kind.
 
 use super::config::NeatConfig;
 use neatwalk_shared::Genome;
