@@ -66,12 +66,7 @@ impl EpisodeRow {
 
     /// Writes `rows` as CSV with a header.
     pub fn write_all(path: &std::path::Path, rows: &[EpisodeRow]) -> Result<(), csv::Error> {
-        let mut out = csv::Writer::from_path(path)?;
-        for row in rows {
-            out.serialize(row)?;
-        }
-        out.flush()?;
-        Ok(())
+        crate::records::write_csv(path, rows)
     }
 }
 

@@ -121,15 +121,21 @@ impl From<&GenerationRecord> for StatsRow {
     }
 }
 
+/// Writes `rows` as CSV: a header from the record type's fields, then one line per row.
+/// Every CSV file of the project is written here.
+pub fn write_csv<T: Serialize>(path: &std::path::Path, rows: &[T]) -> Result<(), csv::Error> {
+    let mut out = csv::Writer::from_path(path)?;
+    for row in rows {
+        out.serialize(row)?;
+    }
+    out.flush()?;
+    Ok(())
+}
+
 impl StatsRow {
     /// Writes `stats.csv`: a header, then one row per generation.
     pub fn write_all(path: &std::path::Path, rows: &[StatsRow]) -> Result<(), csv::Error> {
-        let mut out = csv::Writer::from_path(path)?;
-        for row in rows {
-            out.serialize(row)?;
-        }
-        out.flush()?;
-        Ok(())
+        write_csv(path, rows)
     }
 
     /// Reads a `stats.csv`; an error names the file, the row and the column.
