@@ -1,5 +1,5 @@
 //! Replays: an episode's link poses drawn as an animated GIF of the side view, the camera
-//! following the torso, with time and distance written in the corner.
+//! following the torso, with time, distance and torso height written in the corner.
 
 use crate::raster::Raster;
 use neatwalk_eval::episode::Trajectory;
@@ -34,6 +34,12 @@ fn link_colours(robot: &RobotModel) -> Vec<u8> {
         colour[j.child] = if i < 3 { 3 } else { 4 };
     }
     colour
+}
+
+/// A frame's caption. The torso's height is there because a robot sitting in a split
+/// above the fall height "stands" in every table; the number tells it from a stance.
+fn caption(time: f64, distance: f64, torso_z: f64) -> String {
+    format!("t={time:.1}s x={distance:.2}m torso z={torso_z:.2}m")
 }
 
 /// Draws a trajectory's frames as an animated GIF. Returns the number of frames.
@@ -80,7 +86,7 @@ pub fn write_gif(t: &Trajectory, robot: &RobotModel, out: impl Write) -> std::io
         }
         let time = k as f64 * f64::from(t.frame_every) * t.dt;
         let distance = f64::from(frame[0].x) - t.start_x;
-        canvas.text(8, 8, &format!("t={time:.1}s x={distance:.2}m"), 2, 5);
+        canvas.text(8, 8, &caption(time, distance, f64::from(frame[0].z)), 2, 5);
         if let Some(relief) = &relief {
             canvas.text(8, 24, relief, 2, 5);
         }
@@ -89,4 +95,18 @@ pub fn write_gif(t: &Trajectory, robot: &RobotModel, out: impl Write) -> std::io
         encoder.write_frame(&f).map_err(std::io::Error::other)?;
     }
     Ok(t.frames.len())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_caption_gives_time_distance_and_torso_height_and_fits_the_frame() {
+        let c = caption(4.5, -0.104, 0.618);
+        assert_eq!(c, "t=4.5s x=-0.10m torso z=0.62m");
+        let mut canvas = Raster::new(u32::from(WIDTH), u32::from(HEIGHT));
+        let width = canvas.text(8, 8, &caption(20.0, -12.345, 1.07), 2, 5);
+        assert!(8 + width < i32::from(WIDTH), "a long caption is {width} px wide");
+    }
 }
