@@ -6,7 +6,6 @@ pub use neatwalk_eval::bench::median;
 use neatwalk_eval::double_pole::DoublePole;
 use neatwalk_eval::parallel::map_in_order;
 use neatwalk_eval::xor::Xor;
-use neatwalk_neat::config::FitnessDirection;
 use neatwalk_neat::{NeatConfig, Population, Preset};
 use neatwalk_shared::{Activation, Evaluation, Network, Task};
 use std::time::Instant;
@@ -146,12 +145,7 @@ pub fn species_champion_to_check<'r>(
                 .iter()
                 .filter_map(|&m| fitness_of(m))
                 .max_by(|a, b| a.1.fitness.total_cmp(&b.1.fitness).then(b.0.cmp(&a.0)))?;
-            // `best_score` is the engine's internal score: the fitness, negated when minimised.
-            let score = match population.config().fitness_direction {
-                FitnessDirection::Maximize => champion.1.fitness,
-                FitnessDirection::Minimize => -champion.1.fitness,
-            };
-            let rose = s.best_score.is_none_or(|best| score > best);
+            let rose = s.best_score.is_none_or(|best| population.score(champion.1.fitness) > best);
             Some((champion, rose))
         })
         .collect();

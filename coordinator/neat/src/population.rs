@@ -291,7 +291,9 @@ impl Population {
         self.members.iter().all(|m| m.fitness.is_some())
     }
 
-    fn score(&self, fitness: f64) -> f64 {
+    /// A fitness as the engine's internal score, larger is better (negated when the
+    /// fitness is minimised): what `Species::best_score` holds.
+    pub fn score(&self, fitness: f64) -> f64 {
         match self.config.fitness_direction {
             FitnessDirection::Maximize => fitness,
             FitnessDirection::Minimize => -fitness,
