@@ -227,36 +227,92 @@ impl Genome {
     /// Checks every structural invariant. `Ok` means the genome can be compiled and
     /// evaluated safely.
     pub fn validate(&self) -> Result<(), GenomeError> {
-        self.check_nodes_and_genes()?;
-        // Only a feed-forward genome needs the wiring, for its cycle check.
-        if self.network == NetworkKind::FeedForward {
-            self.refuse_cycles(&self.incoming_enabled())?;
-        }
-        Ok(())
+        self.validated_incoming().map(drop)
     }
 
     /// [`Genome::validate`], returning on success the enabled genes grouped by target
-    /// ([`Genome::incoming_enabled`]): compiling a genome needs both, and the cycle check
-    /// of a feed-forward genome reads the same lists, so they are built once.
+    /// ([`Incoming`]): compiling a genome needs both, and the cycle check of a feed-forward
+    /// genome reads the same lists, so they are built once. Every gene's endpoints are
+    /// looked up once; workers compile every genome they receive, and for small networks
+    /// (XOR's) this check costs as much as the evaluation.
     pub fn validated_incoming(&self) -> Result<Incoming, GenomeError> {
-        self.check_nodes_and_genes()?;
-        let incoming = self.incoming_enabled();
-        if self.network == NetworkKind::FeedForward {
-            self.refuse_cycles(&incoming)?;
+        self.check_nodes()?;
+        let n = self.nodes.len();
+        let feed_forward = self.network == NetworkKind::FeedForward;
+        // `check_nodes` passed: inputs and outputs sit at the index of their id.
+        let io = (self.num_inputs + self.num_outputs) as usize;
+        let index_of = |id: NodeId| match id.0 as usize {
+            i if i < io => Some(i),
+            _ => self.nodes[io..].binary_search_by_key(&id, |n| n.id).ok().map(|i| i + io),
+        };
+        // Per gene, its endpoints' node indices as one key `from << 32 | to`: the grouping
+        // below reads them in gene order, the duplicate check then sorts them.
+        let mut ends = Vec::with_capacity(self.connections.len());
+        // `offsets[i]`: first the number of enabled genes into node `i`.
+        let mut offsets = vec![0u32; n + 1];
+        for (index, c) in self.connections.iter().enumerate() {
+            let bad = |problem: String| Err(GenomeError::BadConnection { index, innovation: c.innovation, problem });
+            if index > 0 && self.connections[index - 1].innovation >= c.innovation {
+                return bad("innovation numbers not strictly increasing".into());
+            }
+            let (Some(a), Some(b)) = (index_of(c.input), index_of(c.output)) else {
+                return bad(format!("refers to a missing node ({} -> {})", c.input, c.output));
+            };
+            if self.nodes[a].kind == NodeKind::Output && feed_forward {
+                return bad(format!("starts at output node {} (allowed only in a recurrent genome)", c.input));
+            }
+            if self.nodes[b].kind == NodeKind::Input {
+                return bad(format!("ends at input node {}", c.output));
+            }
+            if a == b && feed_forward {
+                return bad(format!("self loop on node {} (allowed only in a recurrent genome)", c.input));
+            }
+            if !c.weight.is_finite() {
+                return bad(format!("non-finite weight {}", c.weight));
+            }
+            ends.push((a as u64) << 32 | b as u64);
+            offsets[b] += u32::from(c.enabled);
+        }
+        // Counting sort by target, stable: prefix sums make `offsets[i]` the end of node
+        // `i`'s group; walking the genes backwards and stepping each end down leaves it at
+        // the group's start, with the genes in innovation order.
+        for i in 1..n {
+            offsets[i] += offsets[i - 1];
+        }
+        let total = if n > 0 { offsets[n - 1] } else { 0 };
+        offsets[n] = total;
+        let mut sources = vec![(0u32, 0.0f64); total as usize];
+        for (c, &key) in self.connections.iter().zip(&ends).rev().filter(|(c, _)| c.enabled) {
+            let end = &mut offsets[(key & u64::from(u32::MAX)) as usize];
+            *end -= 1;
+            sources[*end as usize] = ((key >> 32) as u32, c.weight);
+        }
+        ends.sort_unstable();
+        if let Some(pair) = ends.windows(2).find(|w| w[0] == w[1]) {
+            return Err(self.duplicate_error(pair[0]));
+        }
+        let incoming = (offsets, sources);
+        if feed_forward && let Some(node) = self.find_cycle(&incoming.0, &incoming.1) {
+            return Err(GenomeError::Cycle(node));
         }
         Ok(incoming)
     }
 
-    /// A feed-forward genome's cycle, as an error.
-    fn refuse_cycles(&self, (offsets, sources): &Incoming) -> Result<(), GenomeError> {
-        match self.find_cycle(offsets, sources) {
-            Some(node) => Err(GenomeError::Cycle(node)),
-            None => Ok(()),
+    /// The error for the genes that link the node indices of `key` (`from << 32 | to`):
+    /// named at the second of them.
+    fn duplicate_error(&self, key: u64) -> GenomeError {
+        let (from, to) = (self.nodes[(key >> 32) as usize].id, self.nodes[(key & u64::from(u32::MAX)) as usize].id);
+        let index =
+            self.connections.iter().enumerate().filter(|(_, c)| (c.input, c.output) == (from, to)).nth(1).unwrap().0;
+        GenomeError::BadConnection {
+            index,
+            innovation: self.connections[index].innovation,
+            problem: format!("duplicates an earlier gene {from} -> {to}"),
         }
     }
 
-    /// Every invariant but the acyclicity of a feed-forward genome.
-    fn check_nodes_and_genes(&self) -> Result<(), GenomeError> {
+    /// The invariants of the node genes.
+    fn check_nodes(&self) -> Result<(), GenomeError> {
         let io = (self.num_inputs + self.num_outputs) as usize;
         let io_found = self.nodes.iter().filter(|n| n.kind != NodeKind::Hidden).count();
         if self.nodes.len() < io || io_found != io {
@@ -284,77 +340,16 @@ impl Genome {
                 return bad(format!("node {} has a non-finite bias {}", node.id, node.bias));
             }
         }
-        for (index, c) in self.connections.iter().enumerate() {
-            let bad = |problem: String| Err(GenomeError::BadConnection { index, innovation: c.innovation, problem });
-            if index > 0 && self.connections[index - 1].innovation >= c.innovation {
-                return bad("innovation numbers not strictly increasing".into());
-            }
-            let (Some(from), Some(to)) = (self.node(c.input), self.node(c.output)) else {
-                return bad(format!("refers to a missing node ({} -> {})", c.input, c.output));
-            };
-            if from.kind == NodeKind::Output && self.network == NetworkKind::FeedForward {
-                return bad(format!("starts at output node {} (allowed only in a recurrent genome)", c.input));
-            }
-            if to.kind == NodeKind::Input {
-                return bad(format!("ends at input node {}", c.output));
-            }
-            if c.input == c.output && self.network == NetworkKind::FeedForward {
-                return bad(format!("self loop on node {} (allowed only in a recurrent genome)", c.input));
-            }
-            if !c.weight.is_finite() {
-                return bad(format!("non-finite weight {}", c.weight));
-            }
-        }
-        let mut pairs: Vec<(NodeId, NodeId, usize)> =
-            self.connections.iter().enumerate().map(|(i, c)| (c.input, c.output, i)).collect();
-        pairs.sort_unstable();
-        for w in pairs.windows(2) {
-            if (w[0].0, w[0].1) == (w[1].0, w[1].1) {
-                let index = w[0].2.max(w[1].2);
-                return Err(GenomeError::BadConnection {
-                    index,
-                    innovation: self.connections[index].innovation,
-                    problem: format!("duplicates an earlier gene {} -> {}", w[0].0, w[0].1),
-                });
-            }
-        }
         Ok(())
     }
 
-    /// Enabled genes as `(from index, to index)` pairs in node-index space, grouped by
-    /// target: returns `(offsets, sources)` where the sources of node `i` are
-    /// `sources[offsets[i]..offsets[i + 1]]`, in innovation order. Genes that refer to a
-    /// missing node are skipped (`validate` reports them).
-    pub fn incoming_enabled(&self) -> Incoming {
-        let n = self.nodes.len();
-        let mut offsets = vec![0u32; n + 1];
-        let mut pairs = Vec::with_capacity(self.connections.len());
-        for c in self.connections.iter().filter(|c| c.enabled) {
-            if let (Some(a), Some(b)) = (self.node_index(c.input), self.node_index(c.output)) {
-                pairs.push((a as u32, b as u32, c.weight));
-                offsets[b + 1] += 1;
-            }
-        }
-        for i in 0..n {
-            offsets[i + 1] += offsets[i];
-        }
-        let mut fill = offsets.clone();
-        let mut sources = vec![(0u32, 0.0f64); pairs.len()];
-        for (a, b, w) in pairs {
-            let at = &mut fill[b as usize];
-            sources[*at as usize] = (a, w);
-            *at += 1;
-        }
-        (offsets, sources)
-    }
-
-    /// A node on a cycle of enabled connections (given as [`Genome::incoming_enabled`]
-    /// gives them), if there is one (iterative DFS).
+    /// A node on a cycle of enabled connections (given as [`Incoming`]), if there is one
+    /// (iterative DFS).
     fn find_cycle(&self, offsets: &[u32], sources: &[(u32, f64)]) -> Option<NodeId> {
         let n = self.nodes.len();
         // 0: unvisited, 1: on the DFS stack, 2: done.
         let mut state = vec![0u8; n];
-        let mut stack: Vec<(u32, u32)> = Vec::new();
+        let mut stack: Vec<(u32, u32)> = Vec::with_capacity(n);
         for root in 0..n {
             if state[root] != 0 {
                 continue;
@@ -458,9 +453,14 @@ mod tests {
         let err = g.validate().unwrap_err().to_string();
         assert!(err.contains("connections[0]") && err.contains("missing node"), "{err}");
 
+        // A duplicate is named at its second gene, a disabled one included.
         let mut g = with_hidden();
         g.insert_connection(conn(7, 0, 3));
-        assert!(g.validate().unwrap_err().to_string().contains("duplicates"));
+        g.connections[3].enabled = false;
+        assert_eq!(
+            g.validate().unwrap_err().to_string(),
+            "connections[3] (innovation 7): duplicates an earlier gene 0 -> 3"
+        );
 
         let mut g = with_hidden();
         g.connections[1].weight = f64::NAN;
@@ -473,6 +473,17 @@ mod tests {
         let mut g = with_hidden();
         g.nodes.remove(2);
         assert!(matches!(g.validate(), Err(GenomeError::Layout { .. })));
+    }
+
+    #[test]
+    fn enabled_genes_are_grouped_by_target_in_innovation_order() {
+        let mut g = with_hidden();
+        g.insert_connection(conn(5, 0, 2));
+        g.connections[2].enabled = false; // innovation 2: 1 -> 2
+        let (offsets, sources) = g.validated_incoming().unwrap();
+        assert_eq!(offsets, [0, 0, 0, 2, 3]);
+        // Node 2 (index 2) reads 3 (innovation 1) then 0 (innovation 5); node 3 reads 0.
+        assert_eq!(sources, [(3, 0.5), (0, 0.5), (0, 0.5)]);
     }
 
     #[test]

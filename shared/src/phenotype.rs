@@ -61,26 +61,27 @@ impl Network {
         // node that can influence an output after all of its sources, and nothing else.
         // Marking a node when it is pushed keeps a cycle of a recurrent genome from being
         // walked twice; in a feed-forward genome no node is met while on the stack.
-        let mut slot_of = vec![u32::MAX; n];
+        // A node's slot is `UNSEEN` until it is pushed, `ON_STACK` until it is popped.
+        const UNSEEN: u32 = u32::MAX;
+        const ON_STACK: u32 = u32::MAX - 1;
+        let mut slot_of = vec![UNSEEN; n];
         for (i, slot) in slot_of.iter_mut().enumerate().take(num_inputs) {
             *slot = i as u32;
         }
-        let mut order: Vec<usize> = Vec::new();
-        let mut stack: Vec<(usize, u32)> = Vec::new();
-        let mut visited = vec![false; n];
-        visited[..num_inputs].fill(true);
+        let mut order: Vec<usize> = Vec::with_capacity(n - num_inputs);
+        let mut stack: Vec<(usize, u32)> = Vec::with_capacity(n);
         for out in num_inputs..num_inputs + genome.num_outputs as usize {
-            if visited[out] {
+            if slot_of[out] != UNSEEN {
                 continue;
             }
-            visited[out] = true;
+            slot_of[out] = ON_STACK;
             stack.push((out, offsets[out]));
             while let Some(&mut (node, ref mut next)) = stack.last_mut() {
                 if *next < offsets[node + 1] {
                     let src = incoming[*next as usize].0 as usize;
                     *next += 1;
-                    if !visited[src] {
-                        visited[src] = true;
+                    if slot_of[src] == UNSEEN {
+                        slot_of[src] = ON_STACK;
                         stack.push((src, offsets[src]));
                     }
                 } else {
