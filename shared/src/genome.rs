@@ -302,8 +302,14 @@ impl Genome {
     /// named at the second of them.
     fn duplicate_error(&self, key: u64) -> GenomeError {
         let (from, to) = (self.nodes[(key >> 32) as usize].id, self.nodes[(key & u64::from(u32::MAX)) as usize].id);
-        let index =
-            self.connections.iter().enumerate().filter(|(_, c)| (c.input, c.output) == (from, to)).nth(1).unwrap().0;
+        let index = self
+            .connections
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| (c.input, c.output) == (from, to))
+            .nth(1)
+            .expect("a duplicated key comes from two genes")
+            .0;
         GenomeError::BadConnection {
             index,
             innovation: self.connections[index].innovation,
