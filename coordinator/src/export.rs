@@ -196,9 +196,9 @@ pub fn to_rust(
 pub fn io_names(task: Option<&str>, genome: &Genome) -> (Vec<String>, Vec<String>) {
     use neatwalk_shared::biped;
     let names = match task {
-        // The genome's own input count says whether the run had the gait clock.
+        // The genome's own input count says which optional inputs the run had.
         Some(t) if neatwalk_shared::TaskKind::parse(t).is_some_and(neatwalk_shared::TaskKind::is_biped) => {
-            Some((biped::input_names(genome.num_inputs as usize == biped::MAX_INPUTS), biped::output_names()))
+            biped::InputLayout::from_count(genome.num_inputs as usize).map(|l| (l.names(), biped::output_names()))
         }
         Some(t) => {
             let config = neatwalk_eval::registry::TaskConfig { output_activation: Activation::TwoTanh, biped: None };

@@ -226,3 +226,15 @@ fn the_recurrent_c_and_rust_exports_match_the_phenotype_over_episodes() {
     net.activate(&input, &mut b);
     assert_ne!(a, b, "a recurrent network's answer moves with its state");
 }
+
+#[test]
+fn a_biped_genome_is_named_by_its_input_count() {
+    use neatwalk_coordinator::export::io_names;
+    let named = |inputs: u32| io_names(Some("biped-walk-distance"), &Genome::empty(inputs, 6, Activation::TwoTanh)).0;
+    assert_eq!(named(15)[14], "ankle_l velocity");
+    assert_eq!(named(17)[15], "clock sin");
+    assert_eq!(named(18)[15..], ["torso pitch rate", "right foot contact", "left foot contact"]);
+    assert_eq!(named(20)[18..], ["clock sin", "clock cos"]);
+    // No biped layout has 16 inputs: generic names, not a wrong guess.
+    assert_eq!(named(16)[15], "input 15");
+}

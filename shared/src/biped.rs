@@ -3,7 +3,7 @@
 //! The simulation itself lives in `neatwalk-eval`; the coordinator needs the names (to draw
 //! networks and export controllers) and the config (to refuse a bad experiment at submit).
 //!
-//! ## Inputs (15), each scaled to about [-1, 1]
+//! ## Inputs (15, 17, 18 or 20), each scaled to about [-1, 1]
 //! | # | input | unit | scaling |
 //! |---|---|---|---|
 //! | 0 | torso forward velocity | m/s | / 2 |
@@ -11,7 +11,9 @@
 //! | 2 | torso pitch (about -y: positive leans back, as the reference) | rad | / pi |
 //! | 3-8 | hip_r, knee_r, ankle_r, hip_l, knee_l, ankle_l angles | rad | joint range onto [-1, 1], the inverse of the output mapping |
 //! | 9-14 | the same joints' angular velocities | rad/s | / 10 |
-//! | 15-16 | gait clock `sin`, `cos` of `2 pi gait_clock_hz t` (only when `gait_clock_hz > 0`) | - | - |
+//! | 15 | torso pitch rate, same sign as the pitch (only when `balance_inputs`) | rad/s | / 5 |
+//! | 16-17 | right, left foot touches the ground: 1, else 0 (only when `balance_inputs`) | - | - |
+//! | next 2 | gait clock `sin`, `cos` of `2 pi gait_clock_hz t` (only when `gait_clock_hz > 0`): 15-16, or 18-19 after the balance inputs | - | - |
 //!
 //! The reference fed raw angles and per-step differences x 100 (1 m/s read as 0.417);
 //! physical units scaled by fixed constants make a controller independent of the step.
@@ -32,20 +34,58 @@ pub const JOINT_NAMES: [&str; 6] = ["hip_r", "knee_r", "ankle_r", "hip_l", "knee
 /// Largest URDF accepted (the built-in one is 3 KB).
 pub const MAX_URDF_BYTES: usize = 1 << 20;
 
-/// Inputs without the gait clock.
+/// The body inputs every biped controller reads.
 pub const BODY_INPUTS: usize = 15;
-/// Inputs with the gait clock.
-pub const MAX_INPUTS: usize = BODY_INPUTS + 2;
+/// The optional balance inputs: torso pitch rate and the two foot contacts.
+pub const BALANCE_INPUTS: usize = 3;
+/// The optional gait clock's inputs.
+pub const CLOCK_INPUTS: usize = 2;
+/// Inputs with every option on.
+pub const MAX_INPUTS: usize = BODY_INPUTS + BALANCE_INPUTS + CLOCK_INPUTS;
 
-/// Names of the inputs: the 15 body inputs, then the gait clock's two when `clock`.
-pub fn input_names(clock: bool) -> Vec<String> {
-    let mut names = vec!["torso vx".to_string(), "torso vz".to_string(), "torso pitch".to_string()];
-    names.extend(JOINT_NAMES.iter().map(|j| format!("{j} angle")));
-    names.extend(JOINT_NAMES.iter().map(|j| format!("{j} velocity")));
-    if clock {
-        names.extend(["clock sin".to_string(), "clock cos".to_string()]);
+/// Which optional inputs a controller reads after the 15 body inputs, in this order: the
+/// balance inputs, then the gait clock. The count alone tells them apart (15, 18, 17,
+/// 20), so a genome's input count says which layout its run had.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct InputLayout {
+    /// Torso pitch rate and foot contacts (`[task] balance_inputs`).
+    pub balance: bool,
+    /// The gait clock (`[task] gait_clock_hz > 0`).
+    pub clock: bool,
+}
+
+impl InputLayout {
+    /// Number of inputs.
+    pub fn count(&self) -> usize {
+        BODY_INPUTS + usize::from(self.balance) * BALANCE_INPUTS + usize::from(self.clock) * CLOCK_INPUTS
     }
-    names
+
+    /// The layout with `count` inputs, if one has that many.
+    pub fn from_count(count: usize) -> Option<InputLayout> {
+        [false, true]
+            .into_iter()
+            .flat_map(|balance| [false, true].map(|clock| InputLayout { balance, clock }))
+            .find(|l| l.count() == count)
+    }
+
+    /// Index of the first clock input (when `clock`).
+    pub fn clock_index(&self) -> usize {
+        BODY_INPUTS + usize::from(self.balance) * BALANCE_INPUTS
+    }
+
+    /// Names of the inputs, in order.
+    pub fn names(&self) -> Vec<String> {
+        let mut names = vec!["torso vx".to_string(), "torso vz".to_string(), "torso pitch".to_string()];
+        names.extend(JOINT_NAMES.iter().map(|j| format!("{j} angle")));
+        names.extend(JOINT_NAMES.iter().map(|j| format!("{j} velocity")));
+        if self.balance {
+            names.extend(["torso pitch rate", "right foot contact", "left foot contact"].map(String::from));
+        }
+        if self.clock {
+            names.extend(["clock sin".to_string(), "clock cos".to_string()]);
+        }
+        names
+    }
 }
 
 /// Names of the 6 outputs.
@@ -100,6 +140,11 @@ pub struct BipedConfig {
     /// Without a bias or a clock a feed-forward controller can only walk by reflexes: the
     /// clock gives it a rhythm to shape (docs/DECISIONS.md).
     pub gait_clock_hz: f64,
+    /// Adds three inputs after the body inputs: the torso's pitch rate and whether each
+    /// foot touches the ground. Off (the report's inputs): a controller sees no contact
+    /// and no torso rotation rate, which is what a balance reflex or a step in time with
+    /// the ground reads (docs/DECISIONS.md).
+    pub balance_inputs: bool,
     /// `biped-stand` constants.
     pub stand: StandConfig,
     /// `biped-walk` constants (the reference's walking fitness).
@@ -257,7 +302,8 @@ pub struct PerturbationConfig {
     /// is where the nominal pose's is (0: off).
     pub start_pose: f64,
     /// Sensor noise: Gaussian noise of this standard deviation added to each of the 15 body
-    /// inputs after their scaling, every control step (the gait clock is exact; 0: off).
+    /// inputs and the pitch rate after their scaling, every control step (the foot contacts
+    /// and the gait clock are exact; 0: off).
     pub sensor_noise: f64,
 }
 
@@ -279,6 +325,7 @@ impl Default for BipedConfig {
             target_mapping: TargetMapping::default(),
             output_scale: 1.0,
             gait_clock_hz: 0.0,
+            balance_inputs: false,
             stand: StandConfig::default(),
             walk: WalkConfig::default(),
             walk_distance: WalkDistanceConfig::default(),
@@ -358,9 +405,14 @@ pub struct BipedConfigError {
 }
 
 impl BipedConfig {
+    /// The controller inputs under this config.
+    pub fn input_layout(&self) -> InputLayout {
+        InputLayout { balance: self.balance_inputs, clock: self.gait_clock_hz > 0.0 }
+    }
+
     /// Number of controller inputs under this config.
     pub fn inputs(&self) -> usize {
-        if self.gait_clock_hz > 0.0 { MAX_INPUTS } else { BODY_INPUTS }
+        self.input_layout().count()
     }
 
     /// Physics steps in one episode.
@@ -516,10 +568,21 @@ mod tests {
 
     #[test]
     fn names_have_the_right_counts() {
-        assert_eq!(input_names(false).len(), 15);
-        assert_eq!(input_names(true).len(), 17);
+        for balance in [false, true] {
+            for clock in [false, true] {
+                let layout = InputLayout { balance, clock };
+                assert_eq!(layout.names().len(), layout.count());
+                assert_eq!(InputLayout::from_count(layout.count()), Some(layout));
+            }
+        }
+        assert_eq!(InputLayout::from_count(16), None);
+        let all = InputLayout { balance: true, clock: true };
+        assert_eq!((all.count(), all.clock_index()), (MAX_INPUTS, 18));
+        assert_eq!(all.names()[15], "torso pitch rate");
+        assert_eq!(all.names()[18], "clock sin");
+        assert_eq!(InputLayout { balance: false, clock: true }.clock_index(), 15);
         assert_eq!(output_names().len(), 6);
-        assert_eq!(input_names(false)[3], "hip_r angle");
+        assert_eq!(InputLayout::default().names()[3], "hip_r angle");
     }
 
     #[test]
@@ -610,5 +673,8 @@ mod tests {
         assert_eq!(c.inputs(), 17);
         let bad = BipedConfig { gait_clock_hz: -1.0, ..BipedConfig::default() };
         assert_eq!(bad.validate("task").unwrap_err().key, "task.gait_clock_hz");
+        let both = BipedConfig { balance_inputs: true, ..c };
+        assert_eq!(both.inputs(), 20);
+        assert_eq!(BipedConfig { balance_inputs: true, ..BipedConfig::default() }.inputs(), 18);
     }
 }

@@ -558,7 +558,7 @@ mod tests {
     #[test]
     fn the_network_drawing_has_every_node_and_gene() {
         let g = neatwalk_eval::bench::evolved_sized_genome(5, 1);
-        let names = neatwalk_shared::biped::input_names(false);
+        let names = neatwalk_shared::biped::InputLayout::default().names();
         let svg = network(&g, &names, &neatwalk_shared::biped::output_names());
         assert_eq!(svg.matches("class=\"node\"").count(), g.nodes.len());
         assert_eq!(svg.matches("class=\"gene\"").count(), g.connections.len());
@@ -569,7 +569,7 @@ mod tests {
     fn recurrent_genes_are_drawn_as_arrowed_arcs_and_do_not_move_the_columns() {
         use neatwalk_shared::{ConnectionGene, NetworkKind, NodeId};
         let ff = neatwalk_eval::bench::evolved_sized_genome(5, 1);
-        let names = neatwalk_shared::biped::input_names(false);
+        let names = neatwalk_shared::biped::InputLayout::default().names();
         let outputs = neatwalk_shared::biped::output_names();
         let mut g = ff.clone();
         g.network = NetworkKind::Recurrent;

@@ -14,7 +14,8 @@ use rand_chacha::ChaCha8Rng;
 pub const OUTPUTS: usize = 6;
 
 /// Builds the scaled inputs from the episode's state at time `t` (s): the 15 body inputs,
-/// then the gait clock's two when `config.gait_clock_hz > 0`. Returns how many were written.
+/// the balance inputs when `config.balance_inputs`, then the gait clock's two when
+/// `config.gait_clock_hz > 0`. Returns how many were written.
 pub fn observe(
     episode: &Episode<'_>,
     robot: &RobotModel,
@@ -33,14 +34,25 @@ pub fn observe(
         out[3 + i] = config.target_mapping.normalise(f64::from(q[i]), j.lower, j.upper);
         out[9 + i] = f64::from(qd[i]) / 10.0;
     }
-    if config.gait_clock_hz > 0.0 {
-        let (sin, cos) = libm::sincos(2.0 * std::f64::consts::PI * config.gait_clock_hz * t);
-        out[BODY_INPUTS] = sin;
-        out[BODY_INPUTS + 1] = cos;
-        MAX_INPUTS
-    } else {
-        BODY_INPUTS
+    let layout = config.input_layout();
+    if layout.balance {
+        out[BODY_INPUTS] = f64::from(episode.torso_pitch_rate()) / 5.0;
+        for (k, touches) in episode.foot_contacts().into_iter().enumerate() {
+            out[BODY_INPUTS + 1 + k] = if touches { 1.0 } else { 0.0 };
+        }
     }
+    if layout.clock {
+        let (sin, cos) = libm::sincos(2.0 * std::f64::consts::PI * config.gait_clock_hz * t);
+        out[layout.clock_index()] = sin;
+        out[layout.clock_index() + 1] = cos;
+    }
+    layout.count()
+}
+
+/// How many of the inputs `observe` writes carry sensor noise: the body inputs and the
+/// pitch rate; the contacts are events and the clock is exact.
+pub fn noisy_inputs(config: &BipedConfig) -> usize {
+    BODY_INPUTS + usize::from(config.balance_inputs)
 }
 
 /// Maps 6 outputs, read on [-1, 1], onto joint targets, each onto its joint's own range.

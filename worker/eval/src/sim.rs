@@ -397,6 +397,11 @@ impl Episode<'_> {
         (v.x, v.z)
     }
 
+    /// Torso pitch rate (rad/s), the sign of [`LinkPose::pitch`] (about -y).
+    pub fn torso_pitch_rate(&self) -> f32 {
+        -self.world.bodies[self.sim.link_bodies[0]].angvel().y
+    }
+
     /// Joint angles (rad), in `JOINT_NAMES` order.
     pub fn joint_angles(&self) -> [f32; 6] {
         std::array::from_fn(|i| {

@@ -151,7 +151,7 @@ impl Task for BipedTask {
     }
 
     fn input_names(&self) -> Vec<String> {
-        biped::input_names(self.sim.config().gait_clock_hz > 0.0)
+        self.sim.config().input_layout().names()
     }
 
     fn output_names(&self) -> Vec<String> {

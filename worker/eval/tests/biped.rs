@@ -1,7 +1,7 @@
 //! The biped through the evaluation library's public API: standing, falling, determinism, ground.
 
 use neatwalk_eval::bench::evolved_sized_genome;
-use neatwalk_eval::controller::HoldController;
+use neatwalk_eval::controller::{Controller, HoldController, RandomController};
 use neatwalk_eval::episode::{EpisodeOptions, Trajectory, run_episode};
 use neatwalk_eval::robot::RobotModel;
 use neatwalk_eval::sim::BipedSim;
@@ -121,6 +121,56 @@ fn the_gait_clock_adds_two_inputs_and_the_standing_pose_reads_zero() {
     }
     // The body inputs are the same with or without the clock.
     assert_eq!(r.0[100][..15], plain.0[100][..]);
+}
+
+/// Records the inputs of a random flailing controller.
+struct FlailRecorder(RandomController, Vec<Vec<f64>>);
+
+impl Controller for FlailRecorder {
+    fn targets(&mut self, inputs: &[f64], robot: &RobotModel) -> [f64; 6] {
+        self.1.push(inputs.to_vec());
+        self.0.targets(inputs, robot)
+    }
+}
+
+#[test]
+fn the_balance_inputs_read_the_pitch_rate_and_the_contacts_the_episode_records() {
+    // Flailing, never ended by a fall: the torso turns and the feet lift and land.
+    let base = BipedConfig { fall_height: 0.0, gait_clock_hz: 1.5, ..BipedConfig::default() };
+    let mut plain = FlailRecorder(RandomController::new(5, 24), Vec::new());
+    run_episode(&sim(base.clone()), &mut plain, 1, EpisodeOptions::default());
+    let mut r = FlailRecorder(RandomController::new(5, 24), Vec::new());
+    let t = run_episode(&sim(BipedConfig { balance_inputs: true, ..base }), &mut r, 1, EpisodeOptions::default());
+    assert!(r.1.iter().all(|i| i.len() == 20));
+    let dt = 1.0 / 120.0;
+    let (mut lifted, mut landed) = (0, 0);
+    let (mut rates, mut moved) = (Vec::new(), Vec::new());
+    for s in 3..r.1.len() {
+        let inputs = &r.1[s];
+        // The body inputs and the clock are the same as without the balance inputs: the
+        // three new ones only read the state.
+        assert_eq!(inputs[..15], plain.1[s][..15], "step {s}");
+        assert_eq!(inputs[18..], plain.1[s][15..], "step {s}");
+        // Observed before step s: the state after step s - 1.
+        let seen = &t.records[s - 1];
+        assert_eq!(inputs[16..18], seen.contact.map(|c| if c { 1.0 } else { 0.0 })[..], "step {s}");
+        lifted += seen.contact.iter().filter(|c| !**c).count();
+        landed += seen.contact.iter().filter(|c| **c).count();
+        // A multibody link's velocity is the one that moved it during the step before
+        // (rapier sets link velocities in its forward kinematics): compare with that
+        // step's change of pitch, which contact and limit corrections also move.
+        rates.push(5.0 * inputs[15]);
+        moved.push((t.records[s - 2].pitch - t.records[s - 3].pitch) / dt);
+    }
+    let n = rates.len() as f64;
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / n;
+    let (mr, mm) = (mean(&rates), mean(&moved));
+    let cov: f64 = rates.iter().zip(&moved).map(|(a, b)| (a - mr) * (b - mm)).sum();
+    let var = |v: &[f64], m: f64| v.iter().map(|a| (a - m).powi(2)).sum::<f64>();
+    let correlation = cov / (var(&rates, mr) * var(&moved, mm)).sqrt();
+    let max_rate = rates.iter().fold(0.0f64, |a, r| a.max(r.abs()));
+    assert!(correlation > 0.95, "pitch rate against the pitch's change: correlation {correlation}");
+    assert!(max_rate > 1.0 && lifted > 0 && landed > 0, "{max_rate} {lifted} {landed}: the test exercised nothing");
 }
 
 #[test]
