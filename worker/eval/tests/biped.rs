@@ -156,9 +156,9 @@ fn the_balance_inputs_read_the_pitch_rate_and_the_contacts_the_episode_records()
         assert_eq!(inputs[16..18], seen.contact.map(|c| if c { 1.0 } else { 0.0 })[..], "step {s}");
         lifted += seen.contact.iter().filter(|c| !**c).count();
         landed += seen.contact.iter().filter(|c| **c).count();
-        // A multibody link's velocity is the one that moved it during the step before
-        // (rapier sets link velocities in its forward kinematics): compare with that
-        // step's change of pitch, which contact and limit corrections also move.
+        // A multibody link's velocity read after step s - 1 tracks its change of pitch
+        // over step s - 2, one step behind (seen here, in rapier's multibody), and
+        // contact and limit corrections move the pitch too: compare the two series.
         rates.push(5.0 * inputs[15]);
         moved.push((t.records[s - 2].pitch - t.records[s - 3].pitch) / dt);
     }
