@@ -57,7 +57,7 @@ pub struct InputLayout {
 impl InputLayout {
     /// Number of inputs.
     pub fn count(&self) -> usize {
-        BODY_INPUTS + usize::from(self.balance) * BALANCE_INPUTS + usize::from(self.clock) * CLOCK_INPUTS
+        self.clock_index() + usize::from(self.clock) * CLOCK_INPUTS
     }
 
     /// The layout with `count` inputs, if one has that many.
@@ -71,6 +71,12 @@ impl InputLayout {
     /// Index of the first clock input (when `clock`).
     pub fn clock_index(&self) -> usize {
         BODY_INPUTS + usize::from(self.balance) * BALANCE_INPUTS
+    }
+
+    /// How many inputs, from the first, carry `[task.perturbation] sensor_noise`: the body
+    /// inputs and the pitch rate; the contacts are events and the clock is exact.
+    pub fn noisy_count(&self) -> usize {
+        BODY_INPUTS + usize::from(self.balance)
     }
 
     /// Names of the inputs, in order.
@@ -581,6 +587,7 @@ mod tests {
         assert_eq!(all.names()[15], "torso pitch rate");
         assert_eq!(all.names()[18], "clock sin");
         assert_eq!(InputLayout { balance: false, clock: true }.clock_index(), 15);
+        assert_eq!((InputLayout::default().noisy_count(), all.noisy_count()), (15, 16));
         assert_eq!(output_names().len(), 6);
         assert_eq!(InputLayout::default().names()[3], "hip_r angle");
     }

@@ -49,12 +49,6 @@ pub fn observe(
     layout.count()
 }
 
-/// How many of the inputs `observe` writes carry sensor noise: the body inputs and the
-/// pitch rate; the contacts are events and the clock is exact.
-pub fn noisy_inputs(config: &BipedConfig) -> usize {
-    BODY_INPUTS + usize::from(config.balance_inputs)
-}
-
 /// Maps 6 outputs, read on [-1, 1], onto joint targets, each onto its joint's own range.
 pub fn targets_from_outputs(outputs: &[f64; OUTPUTS], robot: &RobotModel, mapping: TargetMapping) -> [f64; OUTPUTS] {
     std::array::from_fn(|i| {

@@ -2,7 +2,7 @@
 //! that fitness functions, metrics and replays read.
 
 use crate::conditions::{EpisodeConditions, Ground, SensorNoise};
-use crate::controller::{Controller, noisy_inputs, observe};
+use crate::controller::{Controller, observe};
 use crate::sim::{BipedSim, LinkPose};
 use neatwalk_shared::biped::MAX_INPUTS;
 use rand::{Rng, SeedableRng};
@@ -102,7 +102,7 @@ pub fn run_episode_in(
         if step % u64::from(config.control_every) == 0 {
             let n = observe(&episode, robot, step as f64 * t.dt, config, &mut inputs);
             if let Some(noise) = &mut noise {
-                noise.apply(&mut inputs[..noisy_inputs(config)]);
+                noise.apply(&mut inputs[..config.input_layout().noisy_count()]);
             }
             let targets = controller.targets(&inputs[..n], robot);
             episode.set_targets(&targets);
