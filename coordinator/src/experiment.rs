@@ -22,6 +22,7 @@
 //! aggregate = "mean"      # mean, min or quantile (with quantile = q)
 //! seeds = "training"      # training, shared or held_out
 //! validation_episodes = 0 # pick the run's best on this many validation episodes
+//! curriculum_generations = 0 # perturbations grow to full over this many generations
 //!
 //! [initial_population]   # optional: generation 0 from saved genomes instead of fresh ones
 //! genomes_json = '[...]' # a results folder's population-final.json, inlined by the
@@ -92,6 +93,12 @@ pub struct EvaluationSection {
     /// neither training nor held-out) and the one with the highest aggregate becomes the
     /// run's best (`best.json`, `network.svg`, the generalisation table).
     pub validation_episodes: u32,
+    /// A curriculum (0: off): generation `g` trains on `[task.perturbation]` at strength
+    /// `min(1, (g + 1) / curriculum_generations)` (`PerturbationConfig::scaled`), so the
+    /// first generations meet weak pushes and nearly flat ground and the full ones arrive
+    /// gradually. Validation, the results folder's tables and `coordinator evaluate` judge
+    /// on the full perturbations. Biped tasks only.
+    pub curriculum_generations: u64,
 }
 
 /// The seeds of a run's episodes.
@@ -123,6 +130,7 @@ impl Default for EvaluationSection {
             max_attempts: 3,
             episodes: 1,
             validation_episodes: 0,
+            curriculum_generations: 0,
             aggregate: Aggregate::Mean,
             quantile: 0.5,
             seeds: SeedSet::Training,
@@ -132,6 +140,8 @@ impl Default for EvaluationSection {
 
 /// Most episodes per genome.
 pub const MAX_EPISODES: u32 = 1000;
+/// Longest curriculum: the strength step per generation stays above 1e-6.
+pub const MAX_CURRICULUM_GENERATIONS: u64 = 1_000_000;
 
 /// A parsed, validated experiment.
 #[derive(Debug, Clone, PartialEq)]
@@ -322,6 +332,18 @@ impl Experiment {
             }
             _ => ConfigError::new("task", e),
         })?;
+        if evaluation.curriculum_generations > 0 && !is_biped {
+            return Err(ConfigError::new(
+                "evaluation.curriculum_generations",
+                format!("scales `[task.perturbation]`, which task {:?} does not have", experiment.task),
+            ));
+        }
+        if evaluation.curriculum_generations > MAX_CURRICULUM_GENERATIONS {
+            return Err(ConfigError::new(
+                "evaluation.curriculum_generations",
+                format!("must be at most {MAX_CURRICULUM_GENERATIONS}, got {}", evaluation.curriculum_generations),
+            ));
+        }
         let mut parsed = Experiment {
             experiment,
             kind,
@@ -373,9 +395,29 @@ impl Experiment {
         registry::task_shape(&self.experiment.task, &self.task).expect("validated task")
     }
 
-    /// The task spec sent to workers, as TOML.
-    pub fn task_toml(&self) -> String {
-        toml::to_string(&self.task).expect("task config serialises")
+    /// The strength of the perturbations generation `generation` trains on: 1 without a
+    /// curriculum (`[evaluation] curriculum_generations`).
+    pub fn curriculum_strength(&self, generation: u64) -> f64 {
+        match self.evaluation.curriculum_generations {
+            0 => 1.0,
+            g => ((generation + 1) as f64 / g as f64).min(1.0),
+        }
+    }
+
+    /// The task generation `generation` trains on: [`Self::task`] with its perturbations
+    /// at the curriculum's strength (the task itself, bit for bit, without one).
+    pub fn task_at(&self, generation: u64) -> TaskConfig {
+        let strength = self.curriculum_strength(generation);
+        let mut task = self.task.clone();
+        if let Some(b) = task.biped.as_mut() {
+            b.perturbation = b.perturbation.scaled(strength);
+        }
+        task
+    }
+
+    /// [`Self::task_at`] as TOML: the spec workers get for that generation's jobs.
+    pub fn task_toml_at(&self, generation: u64) -> String {
+        toml::to_string(&self.task_at(generation)).expect("task config serialises")
     }
 }
 
@@ -441,8 +483,26 @@ mod tests {
         let e = Experiment::parse(XOR).unwrap();
         assert_eq!(e.shape(), (3, 1));
         assert_eq!(e.budget.generations, Some(10));
-        let spec: TaskConfig = toml::from_str(&e.task_toml()).unwrap();
+        let spec: TaskConfig = toml::from_str(&e.task_toml_at(0)).unwrap();
         assert_eq!(spec, e.task);
+    }
+
+    #[test]
+    fn a_curriculum_weakens_only_the_first_generations_and_only_on_biped_tasks() {
+        let walk = "[experiment]\ntask = \"biped-walk-distance\"\nseed = 1\n[budget]\ngenerations = 10\n\
+                    [neat]\npreset = \"canonical\"\n[evaluation]\ncurriculum_generations = 4\n\
+                    [task.perturbation]\npush_rate_hz = 0.5\npush_impulse = 8.0\n";
+        let e = Experiment::parse(walk).unwrap();
+        let impulse = |g: u64| e.task_at(g).biped.unwrap().perturbation.push_impulse;
+        assert_eq!([impulse(0), impulse(1), impulse(3), impulse(9)], [2.0, 4.0, 8.0, 8.0]);
+        assert_eq!(e.task_at(3), e.task, "full strength is the task itself");
+        let off = Experiment::parse(&walk.replace("curriculum_generations = 4", "curriculum_generations = 0")).unwrap();
+        assert_eq!((off.task_at(0), off.curriculum_strength(0)), (off.task.clone(), 1.0));
+        let err = Experiment::parse(&format!("{XOR}[evaluation]\ncurriculum_generations = 3\n")).unwrap_err();
+        assert_eq!(err.key, "evaluation.curriculum_generations");
+        assert!(err.problem.contains("xor"), "{}", err.problem);
+        let err = Experiment::parse(&walk.replace("= 4", "= 2000000")).unwrap_err();
+        assert_eq!(err.key, "evaluation.curriculum_generations");
     }
 
     #[test]

@@ -177,6 +177,8 @@ pub fn evaluation_experiment(
         ("evaluation.seeds", toml::Value::String("held_out".into())),
         ("evaluation.aggregate", toml::Value::String("quantile".into())),
         ("evaluation.quantile", toml::Value::Float(0.5)),
+        // Judged on the run's full conditions, never a curriculum's first weak ones.
+        ("evaluation.curriculum_generations", toml::Value::Integer(0)),
     ];
     for (key, value) in fixed {
         crate::sweep::set_path(&mut table, key, value)?;
@@ -241,7 +243,8 @@ mod tests {
     #[test]
     fn the_evaluation_experiment_is_one_genome_on_held_out_seeds() {
         let source = "[experiment]\ntask = \"biped-stand\"\nseed = 3\n[budget]\ngenerations = 40\n\
-                      [neat]\npreset = \"reference\"\n[task]\nepisode_seconds = 8.0\n";
+                      [neat]\npreset = \"reference\"\n[evaluation]\ncurriculum_generations = 20\n\
+                      [task]\nepisode_seconds = 8.0\n";
         let genome = Genome::empty(15, 6, neatwalk_shared::Activation::TwoTanh);
         let sets = ["task.episode_seconds=20.0".to_string(), "task.perturbation.push_rate_hz=0.5".to_string()];
         let text = evaluation_experiment(source, &genome, 100, &sets).unwrap();
@@ -249,6 +252,7 @@ mod tests {
         assert_eq!(e.budget.generations, Some(1));
         assert_eq!(e.evaluation.episodes, 100);
         assert_eq!(e.evaluation.seeds, crate::experiment::SeedSet::HeldOut);
+        assert_eq!(e.evaluation.curriculum_generations, 0, "judged on the full conditions");
         assert_eq!(e.initial_population.as_ref().unwrap(), &vec![genome.clone()]);
         let task = e.task.biped.unwrap();
         assert_eq!((task.episode_seconds, task.perturbation.push_rate_hz), (20.0, 0.5));

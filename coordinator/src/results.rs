@@ -160,11 +160,18 @@ pub struct ValidationRow {
 /// The biped task of a biped experiment (None for XOR and double pole), built once for
 /// every episode the results folder runs.
 fn biped_task(experiment: &crate::experiment::Experiment) -> anyhow::Result<Option<neatwalk_eval::task::BipedTask>> {
+    biped_task_of(experiment, &experiment.task)
+}
+
+/// The biped task of `config`, one of `experiment`'s (its own or a generation's).
+fn biped_task_of(
+    experiment: &crate::experiment::Experiment,
+    config: &neatwalk_eval::registry::TaskConfig,
+) -> anyhow::Result<Option<neatwalk_eval::task::BipedTask>> {
     let Some(objective) = neatwalk_eval::task::Objective::of(experiment.kind) else {
         return Ok(None);
     };
-    let config = experiment.task.biped.clone().unwrap_or_default();
-    Ok(Some(neatwalk_eval::task::BipedTask::new(objective, config)?))
+    Ok(Some(neatwalk_eval::task::BipedTask::new(objective, config.biped.clone().unwrap_or_default())?))
 }
 
 /// With `[evaluation] validation_episodes = V > 0`: each generation's best on V validation
@@ -232,7 +239,8 @@ pub fn gait_generations(count: u64) -> Vec<u64> {
 }
 
 /// `gait-gen-NNNN.gif` of the best genome of the chosen generations, replayed on the
-/// experiment's biped `task` with the seed it was evaluated with. Returns the file names.
+/// experiment's biped `task` (the generation's, under a curriculum) with the seed it was
+/// evaluated with. Returns the file names.
 fn write_gaits(
     experiment: &crate::experiment::Experiment,
     task: &neatwalk_eval::task::BipedTask,
@@ -244,6 +252,13 @@ fn write_gaits(
     let mut names = Vec::new();
     for &g in chosen {
         let best = &generations[g as usize].1;
+        // Under a curriculum a generation trained on weaker perturbations: replay those.
+        let trained_on = if experiment.curriculum_strength(g) < 1.0 {
+            biped_task_of(experiment, &experiment.task_at(g))?
+        } else {
+            None
+        };
+        let task = trained_on.as_ref().unwrap_or(task);
         let mut net = neatwalk_shared::Network::compile(&best.genome)?;
         // Episode 0 of the genome: the episode every run has.
         let seed = experiment.evaluation.episode_seed(experiment.experiment.seed, g, best.genome_id, 0);

@@ -402,6 +402,32 @@ impl Default for PerturbationConfig {
     }
 }
 
+impl PerturbationConfig {
+    /// These perturbations at `strength` in [0, 1] (a curriculum's early generations):
+    /// push impulses, their growth, the ground's roughness, the start-pose perturbation
+    /// and the sensor noise times `strength`, each randomisation range pulled towards
+    /// `[1, 1]` by it; push rate and ground segment kept, so at any strength the same
+    /// pushes come at the same times, only weaker. Strength 1 gives `self` bit for bit.
+    pub fn scaled(&self, strength: f64) -> PerturbationConfig {
+        if strength == 1.0 {
+            return self.clone();
+        }
+        let range = |[lo, hi]: [f64; 2]| [1.0 + strength * (lo - 1.0), 1.0 + strength * (hi - 1.0)];
+        PerturbationConfig {
+            push_rate_hz: self.push_rate_hz,
+            push_impulse: strength * self.push_impulse,
+            push_growth: strength * self.push_growth,
+            ground_roughness: strength * self.ground_roughness,
+            ground_segment: self.ground_segment,
+            friction_scale: range(self.friction_scale),
+            mass_scale: range(self.mass_scale),
+            kp_scale: range(self.kp_scale),
+            start_pose: strength * self.start_pose,
+            sensor_noise: strength * self.sensor_noise,
+        }
+    }
+}
+
 /// A biped config problem, naming the key.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("`{key}`: {problem}")]
@@ -590,6 +616,33 @@ mod tests {
         assert_eq!((InputLayout::default().noisy_count(), all.noisy_count()), (15, 16));
         assert_eq!(output_names().len(), 6);
         assert_eq!(InputLayout::default().names()[3], "hip_r angle");
+    }
+
+    #[test]
+    fn scaled_perturbations_weaken_towards_none_and_stay_valid() {
+        let full = PerturbationConfig {
+            push_rate_hz: 0.5,
+            push_impulse: 15.0,
+            push_growth: 2.0,
+            ground_roughness: 0.01,
+            friction_scale: [0.5, 1.5],
+            mass_scale: [0.8, 1.1],
+            start_pose: 0.1,
+            sensor_noise: 0.02,
+            ..PerturbationConfig::default()
+        };
+        assert_eq!(full.scaled(1.0), full);
+        let half = full.scaled(0.5);
+        assert_eq!((half.push_rate_hz, half.ground_segment), (0.5, full.ground_segment));
+        assert_eq!((half.push_impulse, half.push_growth, half.ground_roughness), (7.5, 1.0, 0.005));
+        assert_eq!((half.friction_scale, half.mass_scale, half.kp_scale), ([0.75, 1.25], [0.9, 1.05], [1.0, 1.0]));
+        assert_eq!((half.start_pose, half.sensor_noise), (0.05, 0.01));
+        let none = full.scaled(0.0);
+        assert_eq!((none.push_impulse, none.ground_roughness, none.friction_scale), (0.0, 0.0, [1.0, 1.0]));
+        for strength in [0.0, 0.01, 0.5, 1.0] {
+            let c = BipedConfig { perturbation: full.scaled(strength), ..BipedConfig::default() };
+            c.validate("task").unwrap();
+        }
     }
 
     #[test]

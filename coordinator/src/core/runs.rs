@@ -103,7 +103,8 @@ pub struct RunSummary {
 pub struct Run {
     pub id: String,
     pub experiment: Experiment,
-    /// A hash of the task name and its config: workers cache built tasks by it.
+    /// A hash of the task name and the open generation's task config (the same for every
+    /// generation without a curriculum): workers cache built tasks by it.
     pub task_hash: String,
     pub task_toml: String,
     /// The engine; `None` while a closed generation is advanced off the core (see
@@ -212,14 +213,12 @@ impl Run {
         submitted_unix_ms: i64,
         now: Instant,
     ) -> Run {
-        let task_toml = experiment.task_toml();
-        let task_hash = task_hash(&experiment.experiment.task, &task_toml);
         let best = population.best().map(|(m, f)| (m.clone(), f));
         let mut run = Run {
             id,
             experiment,
-            task_hash,
-            task_toml,
+            task_hash: String::new(),
+            task_toml: String::new(),
             population: Some(population),
             state: RunState::Running,
             queue: JobQueue::default(),
@@ -247,9 +246,16 @@ impl Run {
         self.population.as_ref().map(Population::generation)
     }
 
-    /// Queues every episode of every genome still without a fitness.
+    /// Queues every episode of every genome still without a fitness, for the task of
+    /// this generation.
     pub fn open_generation(&mut self, now: Instant) {
         let episodes = self.episodes();
+        let generation = self.open_generation_number().expect("a generation opens with its population");
+        let toml = self.experiment.task_toml_at(generation);
+        if toml != self.task_toml {
+            self.task_hash = task_hash(&self.experiment.experiment.task, &toml);
+            self.task_toml = toml;
+        }
         self.queue = self
             .population
             .iter()

@@ -28,6 +28,8 @@ enum Policy {
     Lie,
     /// Answers correctly, but only after this many ticks (heartbeating meanwhile).
     Slow(u32),
+    /// Answers every job with fitness 1 (for tasks other than XOR).
+    Constant,
 }
 
 /// The honest answer to a job: XOR's fitness, plus a seed-dependent part when `noisy`,
@@ -57,6 +59,8 @@ struct Harness {
     cancels: Vec<(ConnId, u64)>,
     writes: Vec<StoreWrite>,
     noisy: bool,
+    /// Every assignment sent: its generation, task hash and task spec (if it had one).
+    sent: Vec<(u64, String, Option<TaskSpec>)>,
     /// Closed generations not yet advanced (while `hold_advances`).
     held_advances: Vec<Advance>,
     hold_advances: bool,
@@ -73,14 +77,15 @@ impl Harness {
             cancels: Vec::new(),
             writes: Vec::new(),
             noisy: false,
+            sent: Vec::new(),
             held_advances: Vec::new(),
             hold_advances: false,
         }
     }
 
     fn connect(&mut self, conn: ConnId, name: &str, policy: Policy) -> Result<(), Refusal> {
-        let hello =
-            Hello { name: name.into(), identity: name.into(), tasks: vec!["xor".into()], domain: "d".into(), slots: 1 };
+        let tasks = neatwalk_shared::TaskKind::ALL.map(|t| t.name().to_string()).to_vec();
+        let hello = Hello { name: name.into(), identity: name.into(), tasks, domain: "d".into(), slots: 1 };
         self.core.hello(conn, hello, self.now)?;
         self.workers.insert(conn, Fake { policy, held: Vec::new(), alive: true });
         self.core.credit(conn, 2, self.now);
@@ -127,6 +132,7 @@ impl Harness {
     fn effect(&mut self, e: Effect) {
         match e {
             Effect::Send(conn, ToWorker::Assignment(a)) => {
+                self.sent.push((a.generation, a.task_hash.clone(), a.task.clone()));
                 if let Some(w) = self.workers.get_mut(&conn).filter(|w| w.alive) {
                     w.held.push((a, 0));
                 }
@@ -193,6 +199,7 @@ impl Harness {
                         outcome: match policy {
                             Policy::FailAll => Err("broken".into()),
                             Policy::Lie => Ok(Evaluation::new(999.0, true)),
+                            Policy::Constant => Ok(Evaluation::new(1.0, false)),
                             _ => Ok(honest(j, noisy)),
                         },
                     })
@@ -680,4 +687,40 @@ fn a_job_queue_holds_each_job_once_in_order() {
     let order: Vec<u64> = std::iter::from_fn(|| q.pop_front()).map(|k| k.genome_id).collect();
     assert_eq!(order, vec![1, 2, 3, 4]);
     assert!(q.is_empty());
+}
+
+#[test]
+fn a_curriculum_sends_each_generation_its_task_weakest_first_then_the_full_one() {
+    let text = "[experiment]\ntask = \"biped-walk-distance\"\nseed = 5\n[budget]\ngenerations = 4\n\
+                [neat]\npreset = \"canonical\"\npopulation_size = 6\n\
+                [evaluation]\ncurriculum_generations = 2\n\
+                [task.perturbation]\npush_rate_hz = 0.5\npush_impulse = 10.0\nground_roughness = 0.01\n";
+    let mut h = Harness::new(500);
+    h.connect(1, "a", Policy::Constant).unwrap();
+    h.connect(2, "b", Policy::Constant).unwrap();
+    let id = h.submit(Experiment::parse(text).unwrap());
+    h.finish(&id, 10_000);
+    assert_eq!(h.run(&id).state, RunState::Finished);
+    // Each stream gets a spec the first time it meets a hash; the hash of a generation's
+    // assignments is the one of that generation's task.
+    let mut specs: BTreeMap<String, (u64, neatwalk_eval::registry::TaskConfig)> = BTreeMap::new();
+    for (generation, _, spec) in &h.sent {
+        if let Some(spec) = spec {
+            let config = toml::from_str(&spec.config_toml).unwrap();
+            specs.entry(spec.hash.clone()).or_insert((*generation, config));
+        }
+    }
+    let strength = |g: u64| {
+        let hashes: std::collections::BTreeSet<&String> =
+            h.sent.iter().filter(|(generation, ..)| *generation == g).map(|(_, hash, _)| hash).collect();
+        assert_eq!(hashes.len(), 1, "generation {g} has one task");
+        let p = &specs[*hashes.first().unwrap()].1.biped.as_ref().unwrap().perturbation;
+        (p.push_impulse, p.ground_roughness, p.push_rate_hz)
+    };
+    assert_eq!(strength(0), (5.0, 0.005, 0.5));
+    assert_eq!(strength(1), (10.0, 0.01, 0.5));
+    assert_eq!(strength(3), strength(1), "full strength from generation 1 on");
+    assert_eq!(specs.len(), 2, "the full task is sent once per stream, not once per generation");
+    let full: neatwalk_eval::registry::TaskConfig = toml::from_str(&h.run(&id).task_toml).unwrap();
+    assert_eq!(full, h.run(&id).experiment.task);
 }
