@@ -252,7 +252,8 @@ pub struct WalkConfig {
 
 /// Our walking objective, without the reference's exploits:
 /// `distance_upright + step_bonus*min(steps_r, steps_l) - pitch_penalty*mean|pitch| +
-/// survival_weight*survived/total`, where `distance_upright` is the forward distance at
+/// survival_weight*survived/total` (with `survival_speed`, `survived` counts only the
+/// seconds spent moving forward at that speed), where `distance_upright` is the forward distance at
 /// the last step the robot was upright (so diving forward earns nothing) and steps are
 /// foot touchdowns ahead of the other foot.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -268,6 +269,11 @@ pub struct WalkDistanceConfig {
     pub max_bonus_steps: u32,
     pub pitch_penalty: f64,
     pub survival_weight: f64,
+    /// Survival that must be earned by moving (m/s; 0: off, every second stood counts):
+    /// only the whole seconds of the episode in which the torso went at least this far
+    /// forward count as survived. Without it a robot that stands in a split earns the
+    /// survival term by standing, and under pushes standing is safer than walking.
+    pub survival_speed: f64,
     /// Distance counted per alternating step (m; 0: no cap). Without it NEAT's first
     /// "walkers" hop or slide on both feet: the cap makes steps the only way forward.
     pub stride_cap: f64,
@@ -380,6 +386,7 @@ impl Default for WalkDistanceConfig {
             max_bonus_steps: 10,
             pitch_penalty: 1.0,
             survival_weight: 1.0,
+            survival_speed: 0.0,
             stride_cap: 0.5,
         }
     }
@@ -521,6 +528,12 @@ impl BipedConfig {
             "walk_distance.stride_cap",
             "in [0, 10]",
             e.walk_distance.stride_cap.to_string(),
+        )?;
+        check(
+            (0.0..=10.0).contains(&e.walk_distance.survival_speed),
+            "walk_distance.survival_speed",
+            "in [0, 10] m/s",
+            e.walk_distance.survival_speed.to_string(),
         )?;
         check(e.walk.switch_window >= 1, "walk.switch_window", "at least 1", e.walk.switch_window.to_string())?;
         let p = &e.perturbation;

@@ -159,9 +159,30 @@ pub fn walk_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
     let distance =
         if c.stride_cap > 0.0 { distance.min(c.stride_cap * f64::from(steps[0] + steps[1] + 1)) } else { distance };
     let mean_pitch = t.records.iter().map(|r| r.pitch.abs()).sum::<f64>() / t.records.len() as f64;
-    let survival = t.records.len() as f64 / t.total_steps.max(1) as f64;
+    let survival = if c.survival_speed > 0.0 {
+        moving_seconds(t, c.survival_speed) / (t.total_steps.max(1) as f64 * t.dt)
+    } else {
+        t.records.len() as f64 / t.total_steps.max(1) as f64
+    };
     c.distance_weight * distance + c.step_bonus * f64::from(alternating) - c.pitch_penalty * mean_pitch
         + c.survival_weight * survival
+}
+
+/// The whole seconds of an episode (from its start, each complete) in which the torso
+/// went at least `speed` m forward: the survival a walking objective counts when
+/// standing must not pay.
+pub fn moving_seconds(t: &Trajectory, speed: f64) -> f64 {
+    let per_second = (1.0 / t.dt).round().max(1.0) as usize;
+    let mut from = t.start_x;
+    let mut seconds = 0.0;
+    for second in t.records.chunks_exact(per_second) {
+        let to = second[per_second - 1].torso_x;
+        if to - from >= speed {
+            seconds += per_second as f64 * t.dt;
+        }
+        from = to;
+    }
+    seconds
 }
 
 /// Length of the window the walking criterion is judged on (s).
@@ -335,6 +356,26 @@ mod tests {
         assert!(steps[0] >= 7 && steps[1] >= 7, "{steps:?}");
         assert!(walked_every_window(&walking(0.5, 1.0)));
         assert!(!walked_every_window(&walking(0.2, 1.0)), "1.6 m in 8 s is not walking");
+    }
+
+    #[test]
+    fn with_a_survival_speed_only_the_seconds_spent_moving_count() {
+        let c = WalkDistanceConfig { survival_weight: 6.0, ..WalkDistanceConfig::default() };
+        let gated = WalkDistanceConfig { survival_speed: 0.2, ..c.clone() };
+        let still = trajectory(960, 960, standing);
+        // Standing the whole 8 s earns the survival term, unless it must be earned moving.
+        assert!((walk_distance(&still, &c) - walk_distance(&still, &gated) - 6.0).abs() < 1e-9);
+        assert_eq!(moving_seconds(&still, 0.2), 0.0);
+        // Walking at 0.5 m/s: every second counts, and the two objectives agree.
+        let gait = walking(0.5, 1.0);
+        assert!((moving_seconds(&gait, 0.2) - 8.0).abs() < 1e-9);
+        assert_eq!(walk_distance(&gait, &c).to_bits(), walk_distance(&gait, &gated).to_bits());
+        // Walking 3 s, then standing: 3 of 8 seconds.
+        let stop = trajectory(960, 960, |i| StepRecord { torso_x: (i.min(360) as f64) * 0.5 / 120.0, ..standing(i) });
+        assert!((moving_seconds(&stop, 0.2) - 3.0).abs() < 1e-9, "{}", moving_seconds(&stop, 0.2));
+        // A fall after 2.5 s of walking: the unfinished third second does not count.
+        let fell = trajectory(300, 960, |i| StepRecord { torso_x: i as f64 * 0.5 / 120.0, ..standing(i) });
+        assert!((moving_seconds(&fell, 0.2) - 2.0).abs() < 1e-9);
     }
 
     #[test]
