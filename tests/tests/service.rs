@@ -149,6 +149,29 @@ fn episodes_spread_over_workers_and_survive_a_kill_with_the_same_results() {
     assert_eq!(row["validation_fitness"].as_f64().unwrap(), top);
 }
 
+#[test]
+fn a_curriculums_first_generation_is_the_run_on_the_weakened_perturbations() {
+    // Pushes and ground at half strength in generation 0 (curriculum of 2), on 2 workers...
+    let curriculum = STAND_EPISODES
+        .replace("generations = 4", "generations = 2")
+        .replace("validation_episodes = 4\n", "validation_episodes = 4\ncurriculum_generations = 2\n");
+    // ...are what a run written at half strength does, on 1 worker.
+    let half = STAND_EPISODES
+        .replace("generations = 4", "generations = 1")
+        .replace("push_impulse = 10.0", "push_impulse = 5.0")
+        .replace("ground_roughness = 0.01", "ground_roughness = 0.005")
+        .replace("mass_scale = [0.9, 1.1]", "mass_scale = [0.95, 1.05]");
+    assert_ne!(half, STAND_EPISODES.replace("generations = 4", "generations = 1"));
+    let (a, b) = (clean_run("cur2", &curriculum, 2), clean_run("half1", &half, 1));
+    let (a, b): (Vec<&str>, Vec<&str>) = (a.lines().collect(), b.lines().collect());
+    assert_eq!((a.len(), b.len()), (4, 2), "two stats rows and two bests against one and one");
+    assert_eq!(a[0], b[0], "generation 0's stats");
+    assert_eq!(a[2], b[1], "generation 0's best genome and fitness");
+    // At full strength generation 0 is another run.
+    let full = clean_run("full1", &STAND_EPISODES.replace("generations = 4", "generations = 1"), 1);
+    assert_ne!(full.lines().next(), Some(a[0]));
+}
+
 /// `GET path` on 127.0.0.1:port over plain HTTP/1.1: (status line, body).
 fn http_get(port: u16, path: &str) -> (String, String) {
     use std::io::{Read, Write};
