@@ -35,7 +35,7 @@ pub fn write(
         .with_context(|| format!("no experiment {experiment_id} in {}", data_dir.display()))?;
     // Parsed once here; the validation, generalisation and gait episodes share one task.
     let experiment = crate::experiment::Experiment::parse(&stored.source).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let task = biped_task(&experiment)?;
+    let task = biped_task(&experiment, &experiment.task)?;
     std::fs::create_dir_all(out.join("best"))?;
     std::fs::write(out.join("experiment.toml"), &stored.source)?;
     let generations: Vec<(GenerationRecord, BestRecord)> = store
@@ -157,14 +157,10 @@ pub struct ValidationRow {
     pub fell: f64,
 }
 
-/// The biped task of a biped experiment (None for XOR and double pole), built once for
-/// every episode the results folder runs.
-fn biped_task(experiment: &crate::experiment::Experiment) -> anyhow::Result<Option<neatwalk_eval::task::BipedTask>> {
-    biped_task_of(experiment, &experiment.task)
-}
-
-/// The biped task of `config`, one of `experiment`'s (its own or a generation's).
-fn biped_task_of(
+/// The biped task of `config`, one of a biped experiment's (its own, built once for every
+/// episode the results folder runs, or a curriculum generation's); None for XOR and
+/// double pole.
+fn biped_task(
     experiment: &crate::experiment::Experiment,
     config: &neatwalk_eval::registry::TaskConfig,
 ) -> anyhow::Result<Option<neatwalk_eval::task::BipedTask>> {
@@ -254,7 +250,7 @@ fn write_gaits(
         let best = &generations[g as usize].1;
         // Under a curriculum a generation trained on weaker perturbations: replay those.
         let trained_on = if experiment.curriculum_strength(g) < 1.0 {
-            biped_task_of(experiment, &experiment.task_at(g))?
+            biped_task(experiment, &experiment.task_at(g))?
         } else {
             None
         };

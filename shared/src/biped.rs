@@ -253,9 +253,9 @@ pub struct WalkConfig {
 /// Our walking objective, without the reference's exploits:
 /// `distance_upright + step_bonus*min(steps_r, steps_l) - pitch_penalty*mean|pitch| +
 /// survival_weight*survived/total` (with `survival_speed`, `survived` counts only the
-/// seconds spent moving forward at that speed), where `distance_upright` is the forward distance at
-/// the last step the robot was upright (so diving forward earns nothing) and steps are
-/// foot touchdowns ahead of the other foot.
+/// seconds spent moving forward at that speed), where `distance_upright` is the forward
+/// distance at the last step the robot was upright (so diving forward earns nothing) and
+/// steps are foot touchdowns ahead of the other foot.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WalkDistanceConfig {

@@ -703,18 +703,15 @@ fn a_curriculum_sends_each_generation_its_task_weakest_first_then_the_full_one()
     assert_eq!(h.run(&id).state, RunState::Finished);
     // Each stream gets a spec the first time it meets a hash; the hash of a generation's
     // assignments is the one of that generation's task.
-    let mut specs: BTreeMap<String, (u64, neatwalk_eval::registry::TaskConfig)> = BTreeMap::new();
-    for (generation, _, spec) in &h.sent {
-        if let Some(spec) = spec {
-            let config = toml::from_str(&spec.config_toml).unwrap();
-            specs.entry(spec.hash.clone()).or_insert((*generation, config));
-        }
+    let mut specs: BTreeMap<String, neatwalk_eval::registry::TaskConfig> = BTreeMap::new();
+    for spec in h.sent.iter().filter_map(|(.., spec)| spec.as_ref()) {
+        specs.entry(spec.hash.clone()).or_insert_with(|| toml::from_str(&spec.config_toml).unwrap());
     }
     let strength = |g: u64| {
         let hashes: std::collections::BTreeSet<&String> =
             h.sent.iter().filter(|(generation, ..)| *generation == g).map(|(_, hash, _)| hash).collect();
         assert_eq!(hashes.len(), 1, "generation {g} has one task");
-        let p = &specs[*hashes.first().unwrap()].1.biped.as_ref().unwrap().perturbation;
+        let p = &specs[*hashes.first().unwrap()].biped.as_ref().unwrap().perturbation;
         (p.push_impulse, p.ground_roughness, p.push_rate_hz)
     };
     assert_eq!(strength(0), (5.0, 0.005, 0.5));
