@@ -4,7 +4,7 @@
 //! benchmarks and by tests. Results are told in genome-id order, so the run is the same
 //! whatever the thread count.
 
-use neatwalk_eval::parallel::map_in_order;
+use neatwalk_eval::parallel::map_in_order_with;
 use neatwalk_neat::Population;
 use neatwalk_shared::{Evaluation, Genome, Network, Task};
 
@@ -12,14 +12,18 @@ use neatwalk_shared::{Evaluation, Genome, Network, Task};
 /// returns `(genome id, evaluation)` in id order. Does not tell the population.
 pub fn evaluate_pending(population: &Population, task: &dyn Task, threads: usize) -> Vec<(u64, Evaluation)> {
     let jobs: Vec<_> = population.pending().map(|m| (m.id, &m.genome, population.evaluation_seed(m.id))).collect();
-    // One thread runs in line: the benchmarks run one population per core this way.
-    map_in_order(&jobs, threads, |&(id, genome, seed)| (id, evaluate_one(task, genome, seed)))
+    // One thread runs in line: the benchmarks run one population per core this way. Each
+    // thread compiles genome after genome into one network's buffers.
+    map_in_order_with(&jobs, threads, Network::default, |net, &(id, genome, seed)| {
+        (id, evaluate_into(net, task, genome, seed))
+    })
 }
 
-fn evaluate_one(task: &dyn Task, genome: &Genome, seed: u64) -> Evaluation {
+/// Compiles `genome` into `net`, reusing its buffers, and evaluates it.
+fn evaluate_into(net: &mut Network, task: &dyn Task, genome: &Genome, seed: u64) -> Evaluation {
     // The engine only produces valid genomes (property-tested).
-    let mut net = Network::compile(genome).expect("engine genome is valid");
-    task.evaluate(&mut net, seed)
+    net.recompile(genome).expect("engine genome is valid");
+    task.evaluate(net, seed)
 }
 
 /// Evaluates and tells the whole current generation; returns the evaluations in id order.
@@ -34,5 +38,5 @@ pub fn evaluate_generation(population: &mut Population, task: &dyn Task, threads
 /// Evaluates one genome on the episodes `seeds` with `threads` threads; evaluations in
 /// seed order (the report's generalisation table).
 pub fn evaluate_episodes(task: &dyn Task, genome: &Genome, seeds: &[u64], threads: usize) -> Vec<Evaluation> {
-    map_in_order(seeds, threads, |&seed| evaluate_one(task, genome, seed))
+    map_in_order_with(seeds, threads, Network::default, |net, &seed| evaluate_into(net, task, genome, seed))
 }

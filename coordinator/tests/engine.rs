@@ -153,6 +153,51 @@ proptest! {
     }
 
     #[test]
+    fn a_network_recompiled_over_others_is_the_freshly_compiled_one(seed in any::<u64>(), reference in any::<bool>()) {
+        // Genomes of both kinds and of growing sizes, compiled one after another into
+        // one network's buffers (what workers and local runs do), in an order that
+        // shrinks and grows the buffers and switches the kind.
+        let preset = if reference { Preset::Reference } else { Preset::Canonical };
+        let mut genomes = Vec::new();
+        for network in [NetworkKind::FeedForward, NetworkKind::Recurrent] {
+            let mut config = busy_config(preset);
+            config.network = network;
+            let mut p = Population::new(config, 3, 2, seed);
+            for _ in 0..6 {
+                tell_all(&mut p, noisy(seed));
+                p.advance().unwrap();
+                genomes.extend(p.members().iter().step_by(7).map(|m| m.genome.clone()));
+            }
+        }
+        genomes.sort_by_key(|g| splitmix64(seed ^ g.connections.len() as u64 ^ g.nodes.len() as u64));
+        let mut reused = Network::default();
+        for g in &genomes {
+            reused.recompile(g).unwrap();
+            let mut fresh = Network::compile(g).unwrap();
+            prop_assert_eq!(reused.kind(), fresh.kind());
+            prop_assert_eq!(reused.nodes(), fresh.nodes());
+            prop_assert_eq!(reused.sources(), fresh.sources());
+            prop_assert_eq!(reused.weights(), fresh.weights());
+            prop_assert_eq!(reused.output_slots(), fresh.output_slots());
+            let (mut a, mut b) = ([0.0; 2], [0.0; 2]);
+            for step in 0..4 {
+                let inputs = [1.0, -0.5, step as f64];
+                reused.activate(&inputs, &mut a);
+                fresh.activate(&inputs, &mut b);
+                prop_assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits));
+            }
+            // A broken genome is refused as `compile` refuses it, and the buffers still
+            // take the next genome.
+            let mut broken = g.clone();
+            if let Some(c) = broken.connections.first_mut() {
+                c.weight = f64::NAN;
+                prop_assert_eq!(reused.recompile(&broken).unwrap_err(), Network::compile(&broken).unwrap_err());
+                prop_assert_eq!(reused.num_outputs(), 0);
+            }
+        }
+    }
+
+    #[test]
     fn serialisation_is_identity(seed in any::<u64>(), reference in any::<bool>()) {
         let preset = if reference { Preset::Reference } else { Preset::Canonical };
         let mut p = Population::new(busy_config(preset), 3, 2, seed);

@@ -114,6 +114,20 @@ pub enum GenomeError {
 /// the sources of node `i` (index, weight) being `sources[offsets[i]..offsets[i + 1]]`.
 pub type Incoming = (Vec<u32>, Vec<(u32, f64)>);
 
+/// Buffers for checking genomes one after another ([`Genome::validate_into`]): every
+/// allocation is reused by the next genome, and after a successful check the two public
+/// arrays hold the genome's enabled genes grouped by target, as [`Incoming`] does.
+#[derive(Debug, Clone, Default)]
+pub struct CheckBuffers {
+    /// Node `i`'s genes are `sources[offsets[i]..offsets[i + 1]]`.
+    pub offsets: Vec<u32>,
+    /// (source node index, weight) of each enabled gene, grouped by target, in gene order.
+    pub sources: Vec<(u32, f64)>,
+    ends: Vec<u64>,
+    cycle_state: Vec<u8>,
+    cycle_stack: Vec<(u32, u32)>,
+}
+
 impl Genome {
     /// A genome with only input and output nodes and no connection.
     pub fn empty(num_inputs: u32, num_outputs: u32, output_activation: Activation) -> Genome {
@@ -236,6 +250,14 @@ impl Genome {
     /// looked up once; workers compile every genome they receive, and for small networks
     /// (XOR's) this check costs as much as the evaluation.
     pub fn validated_incoming(&self) -> Result<Incoming, GenomeError> {
+        let mut buffers = CheckBuffers::default();
+        self.validate_into(&mut buffers)?;
+        Ok((buffers.offsets, buffers.sources))
+    }
+
+    /// [`Genome::validated_incoming`] into reused buffers: the same checks, errors and
+    /// grouping, without allocating once the buffers have grown to the genome's size.
+    pub fn validate_into(&self, buffers: &mut CheckBuffers) -> Result<(), GenomeError> {
         self.check_nodes()?;
         let n = self.nodes.len();
         let feed_forward = self.network == NetworkKind::FeedForward;
@@ -247,9 +269,11 @@ impl Genome {
         };
         // Per gene, its endpoints' node indices as one key `from << 32 | to`: the grouping
         // below reads them in gene order, the duplicate check then sorts them.
-        let mut ends = Vec::with_capacity(self.connections.len());
+        let CheckBuffers { offsets, sources, ends, cycle_state, cycle_stack } = buffers;
+        ends.clear();
         // `offsets[i]`: first the number of enabled genes into node `i`.
-        let mut offsets = vec![0u32; n + 1];
+        offsets.clear();
+        offsets.resize(n + 1, 0);
         for (index, c) in self.connections.iter().enumerate() {
             let bad = |problem: String| Err(GenomeError::BadConnection { index, innovation: c.innovation, problem });
             if index > 0 && self.connections[index - 1].innovation >= c.innovation {
@@ -281,8 +305,9 @@ impl Genome {
         }
         let total = if n > 0 { offsets[n - 1] } else { 0 };
         offsets[n] = total;
-        let mut sources = vec![(0u32, 0.0f64); total as usize];
-        for (c, &key) in self.connections.iter().zip(&ends).rev().filter(|(c, _)| c.enabled) {
+        sources.clear();
+        sources.resize(total as usize, (0, 0.0));
+        for (c, &key) in self.connections.iter().zip(ends.iter()).rev().filter(|(c, _)| c.enabled) {
             let end = &mut offsets[(key & u64::from(u32::MAX)) as usize];
             *end -= 1;
             sources[*end as usize] = ((key >> 32) as u32, c.weight);
@@ -291,11 +316,10 @@ impl Genome {
         if let Some(pair) = ends.windows(2).find(|w| w[0] == w[1]) {
             return Err(self.duplicate_error(pair[0]));
         }
-        let incoming = (offsets, sources);
-        if feed_forward && let Some(node) = self.find_cycle(&incoming.0, &incoming.1) {
+        if feed_forward && let Some(node) = self.find_cycle(offsets, sources, cycle_state, cycle_stack) {
             return Err(GenomeError::Cycle(node));
         }
-        Ok(incoming)
+        Ok(())
     }
 
     /// The error for the genes that link the node indices of `key` (`from << 32 | to`):
@@ -349,13 +373,20 @@ impl Genome {
         Ok(())
     }
 
-    /// A node on a cycle of enabled connections (given as [`Incoming`]), if there is one
-    /// (iterative DFS).
-    fn find_cycle(&self, offsets: &[u32], sources: &[(u32, f64)]) -> Option<NodeId> {
+    /// A node on a cycle of enabled connections (given as [`Incoming`]'s arrays), if there
+    /// is one (iterative DFS on the reused `state` and `stack`).
+    fn find_cycle(
+        &self,
+        offsets: &[u32],
+        sources: &[(u32, f64)],
+        state: &mut Vec<u8>,
+        stack: &mut Vec<(u32, u32)>,
+    ) -> Option<NodeId> {
         let n = self.nodes.len();
         // 0: unvisited, 1: on the DFS stack, 2: done.
-        let mut state = vec![0u8; n];
-        let mut stack: Vec<(u32, u32)> = Vec::with_capacity(n);
+        state.clear();
+        state.resize(n, 0);
+        stack.clear();
         for root in 0..n {
             if state[root] != 0 {
                 continue;

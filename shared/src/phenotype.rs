@@ -19,7 +19,7 @@
 //! innovation order, so a result is bit-identical wherever it is computed.
 
 use crate::activation::Activation;
-use crate::genome::{Genome, GenomeError, NetworkKind};
+use crate::genome::{CheckBuffers, Genome, GenomeError, NetworkKind};
 
 /// One computed node: `value[slot] = activation(bias + sum(weights[e] * value[sources[e]]))`
 /// over `e` in `first_edge .. first_edge + edge_count`.
@@ -35,8 +35,9 @@ pub struct CompiledNode {
     pub edge_count: u32,
 }
 
-/// An allocation-free evaluator for one genome.
-#[derive(Debug, Clone)]
+/// An allocation-free evaluator for one genome. The default is the empty network (no
+/// inputs, no outputs): buffers for [`Network::recompile`] to fill.
+#[derive(Debug, Clone, Default)]
 pub struct Network {
     kind: NetworkKind,
     num_inputs: usize,
@@ -48,12 +49,41 @@ pub struct Network {
     /// Recurrent only: this activation's node values, copied into `values` once all are
     /// computed.
     next: Vec<f64>,
+    /// Compilation's working memory, kept so that [`Network::recompile`] does not allocate.
+    scratch: CompileScratch,
+}
+
+/// What compiling needs besides the result: the check's buffers and the walk's.
+#[derive(Debug, Clone, Default)]
+struct CompileScratch {
+    check: CheckBuffers,
+    slot_of: Vec<u32>,
+    order: Vec<usize>,
+    stack: Vec<(usize, u32)>,
 }
 
 impl Network {
     /// Compiles a genome, refusing one that breaks an invariant.
     pub fn compile(genome: &Genome) -> Result<Network, GenomeError> {
-        let (offsets, incoming) = genome.validated_incoming()?;
+        let mut network = Network::default();
+        network.recompile(genome)?;
+        Ok(network)
+    }
+
+    /// Compiles `genome` into this network, reusing its allocations: the network
+    /// [`Network::compile`] would give, bit for bit, without allocating once the buffers
+    /// have grown to the genome's size (a worker or a local run compiles genome after
+    /// genome, and for XOR-sized networks the allocations cost as much as the check). On
+    /// an error the network has no nodes and no outputs: compile again before use.
+    pub fn recompile(&mut self, genome: &Genome) -> Result<(), GenomeError> {
+        self.nodes.clear();
+        self.sources.clear();
+        self.weights.clear();
+        self.output_slots.clear();
+        self.num_inputs = 0;
+        let CompileScratch { check, slot_of, order, stack } = &mut self.scratch;
+        genome.validate_into(check)?;
+        let (offsets, incoming) = (&check.offsets, &check.sources);
         let n = genome.nodes.len();
         let num_inputs = genome.num_inputs as usize;
 
@@ -64,12 +94,13 @@ impl Network {
         // A node's slot is `UNSEEN` until it is pushed, `ON_STACK` until it is popped.
         const UNSEEN: u32 = u32::MAX;
         const ON_STACK: u32 = u32::MAX - 1;
-        let mut slot_of = vec![UNSEEN; n];
+        slot_of.clear();
+        slot_of.resize(n, UNSEEN);
         for (i, slot) in slot_of.iter_mut().enumerate().take(num_inputs) {
             *slot = i as u32;
         }
-        let mut order: Vec<usize> = Vec::with_capacity(n - num_inputs);
-        let mut stack: Vec<(usize, u32)> = Vec::with_capacity(n);
+        order.clear();
+        stack.clear();
         for out in num_inputs..num_inputs + genome.num_outputs as usize {
             if slot_of[out] != UNSEEN {
                 continue;
@@ -92,37 +123,32 @@ impl Network {
             }
         }
 
-        let mut nodes = Vec::with_capacity(order.len());
-        let mut sources = Vec::with_capacity(incoming.len());
-        let mut weights = Vec::with_capacity(incoming.len());
-        for &i in &order {
-            let first_edge = sources.len() as u32;
+        for &i in order.iter() {
+            let first_edge = self.sources.len() as u32;
             for &(src, w) in &incoming[offsets[i] as usize..offsets[i + 1] as usize] {
-                sources.push(slot_of[src as usize]);
-                weights.push(w);
+                self.sources.push(slot_of[src as usize]);
+                self.weights.push(w);
             }
             let gene = &genome.nodes[i];
-            nodes.push(CompiledNode {
+            self.nodes.push(CompiledNode {
                 node_id: gene.id.0,
                 slot: slot_of[i],
                 bias: gene.bias,
                 activation: gene.activation,
                 first_edge,
-                edge_count: sources.len() as u32 - first_edge,
+                edge_count: self.sources.len() as u32 - first_edge,
             });
         }
-        let output_slots = (num_inputs..num_inputs + genome.num_outputs as usize).map(|o| slot_of[o]).collect();
-        let next = if genome.network == NetworkKind::Recurrent { vec![0.0; order.len()] } else { Vec::new() };
-        Ok(Network {
-            kind: genome.network,
-            num_inputs,
-            values: vec![0.0; num_inputs + order.len()],
-            nodes,
-            sources,
-            weights,
-            output_slots,
-            next,
-        })
+        self.output_slots.extend((num_inputs..num_inputs + genome.num_outputs as usize).map(|o| slot_of[o]));
+        self.kind = genome.network;
+        self.num_inputs = num_inputs;
+        self.values.clear();
+        self.values.resize(num_inputs + order.len(), 0.0);
+        self.next.clear();
+        if genome.network == NetworkKind::Recurrent {
+            self.next.resize(order.len(), 0.0);
+        }
+        Ok(())
     }
 
     /// Which kind of network this is.

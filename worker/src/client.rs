@@ -29,24 +29,25 @@ pub struct WorkerOptions {
 
 /// Evaluates one batch on `threads` threads; results in job order.
 pub fn evaluate_batch(task: &dyn Task, jobs: &[v1::GenomeJob], threads: usize) -> Vec<v1::GenomeResult> {
-    neatwalk_eval::parallel::map_in_order(jobs, threads, |job| v1::GenomeResult {
+    // Each thread compiles job after job into one network's buffers.
+    neatwalk_eval::parallel::map_in_order_with(jobs, threads, Network::default, |network, job| v1::GenomeResult {
         genome_id: job.genome_id,
         episode: job.episode,
-        outcome: Some(evaluate_job(task, job)),
+        outcome: Some(evaluate_job(network, task, job)),
     })
 }
 
-fn evaluate_job(task: &dyn Task, job: &v1::GenomeJob) -> v1::genome_result::Outcome {
+fn evaluate_job(network: &mut Network, task: &dyn Task, job: &v1::GenomeJob) -> v1::genome_result::Outcome {
     use v1::genome_result::Outcome;
     let genome = match job.genome.as_ref().ok_or("no genome".to_string()).and_then(genome_from_proto) {
         Ok(g) => g,
         Err(e) => return Outcome::Failure(format!("malformed genome: {e}")),
     };
-    let mut network = match Network::compile(&genome) {
-        Ok(n) => n,
-        Err(e) => return Outcome::Failure(format!("malformed genome: {e}")),
-    };
-    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| task.evaluate(&mut network, job.seed))) {
+    if let Err(e) = network.recompile(&genome) {
+        return Outcome::Failure(format!("malformed genome: {e}"));
+    }
+    // A panic may leave the network half-activated; the next job recompiles all of it.
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| task.evaluate(network, job.seed))) {
         Ok(e) if e.fitness.is_finite() => Outcome::Evaluation(v1::Evaluation {
             fitness: e.fitness,
             solved: e.solved,
