@@ -8,7 +8,7 @@
 //! | [`activation`] | node activation functions (`2*tanh`, steepened sigmoid, ...) |
 //! | [`genome`] | node and connection genes, the network kind, structural invariants (no dangling ids; acyclic unless recurrent) |
 //! | [`innovation`] | the per-experiment registry giving one innovation number / node id per structural change |
-//! | [`phenotype`] | a genome compiled once into a flat, allocation-free evaluator (feed-forward or recurrent) |
+//! | [`phenotype`] | a genome compiled once into a flat, allocation-free evaluator (feed-forward or recurrent), or recompiled into one network's buffers genome after genome |
 //! | [`seed`] | portable seed derivation: (experiment seed, generation, genome id) -> episode seed |
 //! | [`task`] | the task trait every evaluator implements, and its result type |
 //! | [`biped`] | the biped's controller interface (15 inputs, 17 with the gait clock; 6 outputs) and task config |

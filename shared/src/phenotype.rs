@@ -5,6 +5,8 @@
 //! for a feed-forward genome a topological order) and lays out every node's incoming
 //! weights contiguously. [`Network::activate`] then walks two flat arrays and never
 //! allocates: the biped calls it at every control step.
+//! [`Network::recompile`] does the same into an existing network, reusing its buffers: the
+//! workers and the local runs compile genome after genome that way, without allocating.
 //!
 //! The two kinds differ only in which values a node reads:
 //! - feed-forward: node `k` reads the values computed earlier in the same activation

@@ -13,7 +13,7 @@
 //! | [`fitness`] | the stand, walk and walk-distance fitnesses and the episode metrics |
 //! | [`task`] | the biped tasks behind the shared `Task` trait |
 //! | [`xor`], [`double_pole`] | the NEAT validation tasks of the 2002 paper |
-//! | [`parallel`] | evaluations on local threads, results in item order |
+//! | [`parallel`] | evaluations on local threads, results in item order, with a state per thread (a network's buffers) where wanted |
 //! | [`registry`] | every task there is, built from a name and a config; the determinism domain |
 //! | [`bench`](mod@bench) | the `sim-bench` measurements, and the sized genomes other benches reuse |
 
