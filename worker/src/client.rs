@@ -237,3 +237,110 @@ async fn session(options: &WorkerOptions, mut shutdown: watch::Receiver<bool>) -
     }
     outcome
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use neatwalk_eval::xor::Xor;
+    use neatwalk_proto::genome_to_proto;
+    use neatwalk_shared::{Activation, ConnectionGene, Evaluation, Genome, NodeGene, NodeId, NodeKind};
+
+    /// XOR, but an evaluation with seed 13 panics halfway, with the network mid-use.
+    struct PanicsOn13(Xor);
+
+    impl Task for PanicsOn13 {
+        fn name(&self) -> &str {
+            "xor"
+        }
+        fn input_names(&self) -> Vec<String> {
+            self.0.input_names()
+        }
+        fn output_names(&self) -> Vec<String> {
+            self.0.output_names()
+        }
+        fn evaluate(&self, network: &mut Network, seed: u64) -> Evaluation {
+            let mut out = [0.0];
+            network.activate(&[1.0, 1.0, 1.0], &mut out);
+            assert_ne!(seed, 13, "evaluation 13 fails");
+            self.0.evaluate(network, seed)
+        }
+    }
+
+    /// A 3-1 genome with `hidden` hidden nodes in a chain from input 0 to the output.
+    fn chain(hidden: u32, weight: f64) -> Genome {
+        let mut g = Genome::empty(3, 1, Activation::SteepSigmoid);
+        let mut from = 0;
+        for k in 0..hidden {
+            let id = 4 + k;
+            g.insert_node(NodeGene { id: NodeId(id), kind: NodeKind::Hidden, bias: 0.1, activation: Activation::Tanh });
+            let c = ConnectionGene {
+                innovation: u64::from(k),
+                input: NodeId(from),
+                output: NodeId(id),
+                weight,
+                enabled: true,
+            };
+            g.insert_connection(c);
+            from = id;
+        }
+        let c =
+            ConnectionGene { innovation: 100, input: NodeId(from), output: NodeId(3), weight: -weight, enabled: true };
+        g.insert_connection(c);
+        g.insert_connection(ConnectionGene {
+            innovation: 101,
+            input: NodeId(1),
+            output: NodeId(3),
+            weight,
+            enabled: true,
+        });
+        g
+    }
+
+    fn job(genome_id: u64, seed: u64, genome: &Genome) -> v1::GenomeJob {
+        v1::GenomeJob { genome_id, seed, genome: Some(genome_to_proto(genome)), episode: 0 }
+    }
+
+    #[test]
+    fn a_failed_job_leaves_nothing_behind_for_the_next_on_the_same_thread() {
+        let task = PanicsOn13(Xor { output_activation: Activation::SteepSigmoid });
+        let (small, large) = (chain(1, 2.0), chain(6, -1.5));
+        // A cycle: valid on the wire, refused when compiled.
+        let mut cyclic = chain(2, 1.0);
+        cyclic.insert_connection(ConnectionGene {
+            innovation: 102,
+            input: NodeId(5),
+            output: NodeId(4),
+            weight: 1.0,
+            enabled: true,
+        });
+        let jobs = [
+            job(1, 1, &small),
+            job(2, 2, &large),
+            job(3, 3, &cyclic),
+            job(4, 4, &small),
+            job(5, 13, &large),
+            job(6, 6, &small),
+            job(7, 7, &large),
+        ];
+        // One thread: every job is compiled into the same network, after whatever the
+        // previous job left there.
+        let batch = evaluate_batch(&task, &jobs, 1);
+        let alone = |j: &v1::GenomeJob| evaluate_batch(&task, std::slice::from_ref(j), 1).remove(0);
+        for (r, j) in batch.iter().zip(&jobs) {
+            assert_eq!(r, &alone(j), "job {} differs from the same job on a fresh thread", j.genome_id);
+        }
+        let failure = |i: usize| match &batch[i].outcome {
+            Some(v1::genome_result::Outcome::Failure(f)) => f.clone(),
+            other => panic!("job {} should fail: {other:?}", i + 1),
+        };
+        assert!(failure(2).starts_with("malformed genome"), "{}", failure(2));
+        assert!(failure(4).starts_with("evaluation panicked"), "{}", failure(4));
+        assert!(
+            batch
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| ![2, 4].contains(i))
+                .all(|(_, r)| matches!(r.outcome, Some(v1::genome_result::Outcome::Evaluation(_))))
+        );
+    }
+}
