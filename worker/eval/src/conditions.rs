@@ -2,9 +2,13 @@
 //! domain randomisation of `[task.perturbation]`, all drawn from the episode seed.
 //!
 //! Every kind of randomness has its own stream derived from the episode seed, so turning
-//! one kind on never changes what another draws. The ground heights come first from the
-//! episode's main stream, which the pushes then continue (as they always have: a flat
-//! episode with pushes is the same as before any of this existed).
+//! one kind on never changes what another draws: the ground's heights, the body (friction,
+//! masses, servos, start pose) and the sensor noise here, the pushes from the episode's
+//! main stream (seeded with the episode seed itself, as they always were).
+//!
+//! The ground has one layout for every episode of up to [`SAME_GROUND_SECONDS`]: the same
+//! vertices and so the same height field, whatever the episode's length. So the first
+//! seconds of a longer episode are the shorter episode with the same seed, step for step.
 
 use neatwalk_shared::biped::{BipedConfig, JOINT_NAMES};
 use neatwalk_shared::seed::splitmix64;
@@ -15,6 +19,16 @@ use rand_chacha::ChaCha8Rng;
 const BODY_STREAM: u64 = 0x626f_6479_5f64_6f6d; // "body_dom"
 /// Salt of the sensor-noise stream.
 const NOISE_STREAM: u64 = 0x7365_6e73_6f72_735f; // "sensors_"
+/// Salt of the ground heights' stream.
+const GROUND_STREAM: u64 = 0x6772_6f75_6e64_5f7a; // "ground_z"
+
+/// Episodes up to this long (s) all get a ground of the same layout. The ground must reach
+/// past the farthest a robot can go (3 m/s is taken as the bound); a height field built
+/// from more vertices places its vertices differently (parry scales them from its total
+/// length, in f32), and an evolved gait is sensitive enough to that rounding to fall on a
+/// longer episode's ground where it walked on the shorter one's (docs/RESULTS.md). 40 s
+/// keeps the field within +-61 m of its centre, where f32 resolves 8 micrometres.
+pub const SAME_GROUND_SECONDS: f64 = 40.0;
 
 /// The ground of one episode.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -83,21 +97,23 @@ impl EpisodeConditions {
         }
     }
 
-    /// Draws the conditions of the episode with this seed. `main` is the episode's main
-    /// stream (seeded with the episode seed): the ground heights are drawn from it first.
-    pub fn draw(config: &BipedConfig, links: usize, main: &mut ChaCha8Rng, seed: u64) -> EpisodeConditions {
+    /// Draws the conditions of the episode with this seed.
+    pub fn draw(config: &BipedConfig, links: usize, seed: u64) -> EpisodeConditions {
         let p = &config.perturbation;
         let mut c = EpisodeConditions::nominal(links);
         if p.ground_roughness > 0.0 {
-            // Vertices from 1 m behind the start to well past the farthest a robot can go.
+            // Vertices from 1 m behind the start to past the farthest a robot can go at
+            // 3 m/s, over at least SAME_GROUND_SECONDS; drawn in order along x, so a longer
+            // ground starts with a shorter one's heights.
             let start_x = -1.0;
-            let length = 2.0 + 3.0 * config.episode_seconds;
+            let length = 2.0 + 3.0 * config.episode_seconds.max(SAME_GROUND_SECONDS);
             let n = (length / p.ground_segment).ceil() as usize + 1;
+            let mut rng = ChaCha8Rng::seed_from_u64(splitmix64(seed ^ GROUND_STREAM));
             let heights = (0..n)
                 .map(|i| {
                     let x = start_x + i as f64 * p.ground_segment;
                     // Flat under the feet and for the first half metre.
-                    if x <= 0.5 + 1e-9 { 0.0 } else { main.random_range(-p.ground_roughness..=p.ground_roughness) }
+                    if x <= 0.5 + 1e-9 { 0.0 } else { rng.random_range(-p.ground_roughness..=p.ground_roughness) }
                 })
                 .collect();
             c.ground = Ground::Profile { start_x, spacing: p.ground_segment, heights };
@@ -165,7 +181,7 @@ mod tests {
 
     #[test]
     fn defaults_draw_the_nominal_episode() {
-        let c = EpisodeConditions::draw(&BipedConfig::default(), 7, &mut ChaCha8Rng::seed_from_u64(3), 3);
+        let c = EpisodeConditions::draw(&BipedConfig::default(), 7, 3);
         assert_eq!(c, EpisodeConditions::nominal(7));
         assert!(SensorNoise::new(0.0, 3).is_none());
     }
@@ -174,18 +190,36 @@ mod tests {
     fn every_kind_has_its_own_stream_and_stays_in_its_range() {
         let mut config = BipedConfig::default();
         config.perturbation.mass_scale = [0.8, 1.2];
-        let masses = EpisodeConditions::draw(&config, 7, &mut ChaCha8Rng::seed_from_u64(5), 5);
+        let masses = EpisodeConditions::draw(&config, 7, 5);
         assert!(masses.mass_scale.iter().all(|m| (0.8..=1.2).contains(m)));
         assert!(masses.mass_scale.windows(2).any(|w| w[0] != w[1]), "one factor per link");
         config.perturbation.ground_roughness = 0.01;
         config.perturbation.kp_scale = [0.5, 1.5];
-        let both = EpisodeConditions::draw(&config, 7, &mut ChaCha8Rng::seed_from_u64(5), 5);
+        let both = EpisodeConditions::draw(&config, 7, 5);
         // Turning the ground and the servos on does not change the masses drawn.
         assert_eq!(both.mass_scale, masses.mass_scale);
         let Ground::Profile { heights, .. } = &both.ground else { panic!("uneven ground") };
         assert!(heights.iter().all(|h| h.abs() <= 0.01) && heights.iter().any(|&h| h != 0.0));
         assert!(both.kp_scale.iter().all(|k| (0.5..=1.5).contains(k)));
-        assert_ne!(both, EpisodeConditions::draw(&config, 7, &mut ChaCha8Rng::seed_from_u64(6), 6));
+        assert_ne!(both, EpisodeConditions::draw(&config, 7, 6));
+    }
+
+    #[test]
+    fn episodes_of_any_length_share_the_grounds_layout() {
+        let mut config = BipedConfig::default();
+        config.perturbation.ground_roughness = 0.01;
+        let ground = |seconds: f64| {
+            let config = BipedConfig { episode_seconds: seconds, ..config.clone() };
+            EpisodeConditions::draw(&config, 7, 9).ground
+        };
+        // Up to SAME_GROUND_SECONDS: the very same ground, reaching 3 m/s x 40 s ahead.
+        assert_eq!(ground(8.0), ground(20.0));
+        assert_eq!(ground(8.0), ground(SAME_GROUND_SECONDS));
+        let Ground::Profile { start_x, spacing, heights } = ground(8.0) else { panic!("uneven ground") };
+        assert!(start_x + (heights.len() - 1) as f64 * spacing >= 3.0 * SAME_GROUND_SECONDS);
+        // Longer: more vertices, the shorter ground's heights first.
+        let Ground::Profile { heights: long, .. } = ground(100.0) else { panic!("uneven ground") };
+        assert!(long.len() > heights.len() && long[..heights.len()] == heights[..]);
     }
 
     #[test]

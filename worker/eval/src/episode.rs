@@ -65,11 +65,11 @@ pub struct EpisodeOptions {
 }
 
 /// Runs one episode of `sim` under `controller`; all randomness comes from `seed`: the
-/// episode's conditions ([`EpisodeConditions::draw`]), its pushes and its sensor noise.
+/// episode's conditions ([`EpisodeConditions::draw`]), its pushes (a stream seeded with
+/// `seed` itself) and its sensor noise.
 pub fn run_episode(sim: &BipedSim, controller: &mut dyn Controller, seed: u64, options: EpisodeOptions) -> Trajectory {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let conditions = EpisodeConditions::draw(sim.config(), sim.robot().links.len(), &mut rng, seed);
-    run_episode_in(sim, controller, &conditions, &mut rng, seed, options)
+    let conditions = EpisodeConditions::draw(sim.config(), sim.robot().links.len(), seed);
+    run_episode_in(sim, controller, &conditions, &mut ChaCha8Rng::seed_from_u64(seed), seed, options)
 }
 
 /// Runs one episode under given conditions; `rng` draws the pushes, `seed` seeds the

@@ -252,3 +252,27 @@ fn holding_the_pose_on_uneven_ground_stands_for_the_whole_episode() {
         assert!(t.ground.vertices().iter().any(|&(_, z)| z.abs() > 0.005), "seed {seed}: the ground is uneven");
     }
 }
+
+#[test]
+fn a_longer_episode_begins_as_the_shorter_one_with_the_same_seed() {
+    // Pushes and uneven ground: the 20 s episode's first 8 s are the 8 s episode, step for
+    // step, bit for bit. (It once was not: the ground's heights came from the pushes'
+    // stream, so a longer ground meant other pushes, and the height field's length, which
+    // parry places its vertices from, followed the episode's.)
+    let mut config = BipedConfig { start_height: 1.07, ..BipedConfig::default() };
+    config.perturbation.push_rate_hz = 0.5;
+    config.perturbation.push_impulse = 15.0;
+    config.perturbation.ground_roughness = 0.01;
+    let run = |seconds: f64, seed: u64| {
+        let s = sim(BipedConfig { episode_seconds: seconds, ..config.clone() });
+        run_episode(&s, &mut HoldController([0.0; 6]), seed, EpisodeOptions::default())
+    };
+    for seed in 1..=3 {
+        let (short, long) = (run(8.0, seed), run(20.0, seed));
+        let n = short.records.len();
+        assert!(n > 480, "seed {seed}: the held pose stands at least 4 s ({n} steps)");
+        assert!(long.records.len() >= n, "seed {seed}");
+        assert!(short.records[..] == long.records[..n], "seed {seed}: the first {n} steps differ");
+        assert_eq!(short.ground, long.ground);
+    }
+}
