@@ -456,3 +456,33 @@ impl Episode<'_> {
         worst
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rapier3d::parry::query::Ray;
+
+    #[test]
+    fn the_physical_ground_is_the_profile_that_replays_draw() {
+        // The height field is turned and shifted into place (parry's axes are not ours):
+        // rays cast down onto the collider must meet `Ground::height_at`, the profile that
+        // replays draw, at every x, between vertices too.
+        let sim = BipedSim::new(RobotModel::builtin(), BipedConfig::default());
+        let heights = (0..41).map(|i| if i < 4 { 0.0 } else { 0.02 * ((i * 7 % 5) as f64 - 2.0) }).collect();
+        let ground = Ground::Profile { start_x: -1.0, spacing: 0.25, heights };
+        let conditions =
+            EpisodeConditions { ground: ground.clone(), ..EpisodeConditions::nominal(sim.robot().links.len()) };
+        let mut episode = sim.episode(&conditions);
+        // rapier moves a collider to its new place when it steps.
+        episode.step();
+        let collider = &episode.world.colliders[sim.ground_collider];
+        for k in 0..200 {
+            let x = -0.9 + k as f64 * 0.047;
+            let ray = Ray::new(Vector::new(x as f32, 0.0, 1.0), Vector::new(0.0, 0.0, -1.0));
+            let toi =
+                collider.shape().cast_ray(collider.position(), &ray, 10.0, true).expect("the ray meets the ground");
+            let (physics, drawn) = (1.0 - f64::from(toi), ground.height_at(x));
+            assert!((physics - drawn).abs() < 1e-5, "x = {x}: the physics has {physics}, the profile {drawn}");
+        }
+    }
+}
