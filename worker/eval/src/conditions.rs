@@ -27,7 +27,7 @@ const GROUND_STREAM: u64 = 0x6772_6f75_6e64_5f7a; // "ground_z"
 /// from more vertices places its vertices differently (parry scales them from its total
 /// length, in f32), and an evolved gait is sensitive enough to that rounding to fall on a
 /// longer episode's ground where it walked on the shorter one's (docs/RESULTS.md). 40 s
-/// keeps the field within +-61 m of its centre, where f32 resolves 8 micrometres.
+/// keeps the field within +-61 m of its centre, where f32 steps by 4 micrometres.
 pub const SAME_GROUND_SECONDS: f64 = 40.0;
 
 /// The ground of one episode.
