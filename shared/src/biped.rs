@@ -40,6 +40,9 @@ pub const BODY_INPUTS: usize = 15;
 pub const BALANCE_INPUTS: usize = 3;
 /// The optional gait clock's inputs.
 pub const CLOCK_INPUTS: usize = 2;
+/// How long (s) a foot must have been off the ground for its touching down to reset the
+/// gait clock (`[task] gait_clock_reset`): a foot that chatters in stance resets nothing.
+pub const CLOCK_RESET_SWING_SECONDS: f64 = 0.05;
 /// Inputs with every option on.
 pub const MAX_INPUTS: usize = BODY_INPUTS + BALANCE_INPUTS + CLOCK_INPUTS;
 
@@ -146,6 +149,12 @@ pub struct BipedConfig {
     /// Without a bias or a clock a feed-forward controller can only walk by reflexes: the
     /// clock gives it a rhythm to shape (docs/DECISIONS.md).
     pub gait_clock_hz: f64,
+    /// Phase resetting: the gait clock's phase jumps to 0 when the right foot lands and to
+    /// half a cycle when the left one does, and runs on at `gait_clock_hz` in between, so
+    /// the rhythm follows the body when a push or the ground shifts a step. A foot lands
+    /// when it touches the ground after [`CLOCK_RESET_SWING_SECONDS`] or more off it. Off:
+    /// the clock is `2 pi gait_clock_hz t`, blind to the body (docs/DECISIONS.md).
+    pub gait_clock_reset: bool,
     /// Adds three inputs after the body inputs: the torso's pitch rate and whether each
     /// foot touches the ground. Off (the report's inputs): a controller sees no contact
     /// and no torso rotation rate, which is what a balance reflex or a step in time with
@@ -337,6 +346,7 @@ impl Default for BipedConfig {
             target_mapping: TargetMapping::default(),
             output_scale: 1.0,
             gait_clock_hz: 0.0,
+            gait_clock_reset: false,
             balance_inputs: false,
             stand: StandConfig::default(),
             walk: WalkConfig::default(),
@@ -515,6 +525,12 @@ impl BipedConfig {
         check((0.0..=1.0e5).contains(&e.kd), "kd", "in [0, 1e5]", e.kd.to_string())?;
         check(e.friction > 0.0 && e.friction <= 100.0, "friction", "in (0, 100]", e.friction.to_string())?;
         check((0.0..=20.0).contains(&e.gait_clock_hz), "gait_clock_hz", "in [0, 20]", e.gait_clock_hz.to_string())?;
+        check(
+            !e.gait_clock_reset || e.gait_clock_hz > 0.0,
+            "gait_clock_reset",
+            "false without a gait clock (gait_clock_hz = 0)",
+            e.gait_clock_reset.to_string(),
+        )?;
         check(e.stand.target_height > 0.0, "stand.target_height", "positive", e.stand.target_height.to_string())?;
         check(
             (2..=1000).contains(&e.walk.checkpoints),
@@ -746,6 +762,13 @@ mod tests {
         assert_eq!(c.inputs(), 17);
         let bad = BipedConfig { gait_clock_hz: -1.0, ..BipedConfig::default() };
         assert_eq!(bad.validate("task").unwrap_err().key, "task.gait_clock_hz");
+        let reset = BipedConfig { gait_clock_reset: true, ..c.clone() };
+        assert!(reset.validate("task").is_ok());
+        assert_eq!(reset.inputs(), 17, "resetting the clock adds no input");
+        let blind = BipedConfig { gait_clock_reset: true, ..BipedConfig::default() };
+        let err = blind.validate("task").unwrap_err();
+        assert_eq!(err.key, "task.gait_clock_reset");
+        assert!(err.problem.contains("gait_clock_hz"), "{}", err.problem);
         let both = BipedConfig { balance_inputs: true, ..c };
         assert_eq!(both.inputs(), 20);
         assert_eq!(BipedConfig { balance_inputs: true, ..BipedConfig::default() }.inputs(), 18);

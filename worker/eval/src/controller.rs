@@ -5,7 +5,9 @@
 
 use crate::robot::RobotModel;
 use crate::sim::Episode;
-use neatwalk_shared::biped::{BODY_INPUTS, BipedConfig, MAX_INPUTS, TargetMapping, signed_output};
+use neatwalk_shared::biped::{
+    BODY_INPUTS, BipedConfig, CLOCK_RESET_SWING_SECONDS, MAX_INPUTS, TargetMapping, signed_output,
+};
 use neatwalk_shared::{Activation, Network};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -13,13 +15,14 @@ use rand_chacha::ChaCha8Rng;
 /// Number of controller outputs.
 pub const OUTPUTS: usize = 6;
 
-/// Builds the scaled inputs from the episode's state at time `t` (s): the 15 body inputs,
-/// the balance inputs when `config.balance_inputs`, then the gait clock's two when
-/// `config.gait_clock_hz > 0`. Returns how many were written.
+/// Builds the scaled inputs from the episode's state: the 15 body inputs, the balance
+/// inputs when `config.balance_inputs`, then the gait clock's two, `sin` and `cos` of
+/// `clock_angle` ([`GaitClock::angle`]), when `config.gait_clock_hz > 0`. Returns how
+/// many were written.
 pub fn observe(
     episode: &Episode<'_>,
     robot: &RobotModel,
-    t: f64,
+    clock_angle: f64,
     config: &BipedConfig,
     out: &mut [f64; MAX_INPUTS],
 ) -> usize {
@@ -42,11 +45,67 @@ pub fn observe(
         }
     }
     if layout.clock {
-        let (sin, cos) = libm::sincos(2.0 * std::f64::consts::PI * config.gait_clock_hz * t);
+        let (sin, cos) = libm::sincos(clock_angle);
         out[layout.clock_index()] = sin;
         out[layout.clock_index() + 1] = cos;
     }
     layout.count()
+}
+
+/// The gait clock of one episode: its angle is `2 pi gait_clock_hz t`, or, with
+/// `[task] gait_clock_reset`, `2 pi (phase + gait_clock_hz (t - landed))` after the last
+/// landing at time `landed`, `phase` 0 for the right foot and 1/2 for the left.
+#[derive(Debug, Clone)]
+pub struct GaitClock {
+    hz: f64,
+    reset: bool,
+    /// Physics steps a foot must be off the ground for its touching down to count.
+    swing_steps: u64,
+    /// Steps each foot has been off the ground since it last touched it; `None` before
+    /// its first touch (the drop at the start is no step).
+    off_steps: [Option<u64>; 2],
+    /// The last landing: the phase it set (cycles) and its time (s).
+    anchor: Option<(f64, f64)>,
+}
+
+impl GaitClock {
+    pub fn new(config: &BipedConfig) -> GaitClock {
+        GaitClock {
+            hz: config.gait_clock_hz,
+            reset: config.gait_clock_reset,
+            swing_steps: (CLOCK_RESET_SWING_SECONDS * config.physics_hz).round() as u64,
+            off_steps: [None; 2],
+            anchor: None,
+        }
+    }
+
+    /// The clock's angle (rad) at time `t` (s).
+    pub fn angle(&self, t: f64) -> f64 {
+        match self.anchor {
+            // The unreset clock's exact expression: results without resets keep their bits.
+            None => 2.0 * std::f64::consts::PI * self.hz * t,
+            Some((phase, landed)) => 2.0 * std::f64::consts::PI * (phase + self.hz * (t - landed)),
+        }
+    }
+
+    /// Reads the foot contacts (right, left) at the end of a physics step, at time `t`.
+    pub fn after_step(&mut self, contacts: [bool; 2], t: f64) {
+        if !self.reset {
+            return;
+        }
+        for (k, touches) in contacts.into_iter().enumerate() {
+            let off = &mut self.off_steps[k];
+            match (touches, *off) {
+                (true, Some(steps)) if steps >= self.swing_steps => {
+                    self.anchor = Some((0.5 * k as f64, t));
+                    *off = Some(0);
+                }
+                (true, _) => *off = Some(0),
+                (false, Some(steps)) => *off = Some(steps + 1),
+                (false, None) => {}
+            }
+        }
+    }
 }
 
 /// Maps 6 outputs, read on [-1, 1], onto joint targets, each onto its joint's own range.
@@ -149,6 +208,47 @@ mod tests {
         let mut net = Network::compile(&genome).unwrap();
         let config = BipedConfig { output_scale, ..BipedConfig::default() };
         NetworkController::new(&mut net, &config).targets(&[0.0], &RobotModel::builtin())
+    }
+
+    #[test]
+    fn the_clock_resets_on_landings_after_a_swing_and_ignores_chatter() {
+        let config = BipedConfig { gait_clock_hz: 1.5, gait_clock_reset: true, ..BipedConfig::default() };
+        let dt = 1.0 / config.physics_hz;
+        let mut clock = GaitClock::new(&config);
+        let free = |t: f64| 2.0 * std::f64::consts::PI * 1.5 * t;
+        let mut step = 0u64;
+        let mut run = |clock: &mut GaitClock, contacts: [bool; 2], steps: u64| {
+            for _ in 0..steps {
+                step += 1;
+                clock.after_step(contacts, step as f64 * dt);
+            }
+            step as f64 * dt
+        };
+        // The drop at the start: feet in the air, then both land; no reset.
+        run(&mut clock, [false, false], 20);
+        let t = run(&mut clock, [true, true], 1);
+        assert_eq!(clock.angle(t), free(t));
+        // The right foot lifts for 2 steps (chatter, under 0.05 s = 6 steps): no reset.
+        run(&mut clock, [false, true], 2);
+        let t = run(&mut clock, [true, true], 10);
+        assert_eq!(clock.angle(t), free(t));
+        // A 30-step swing of the left foot: its landing sets half a cycle.
+        run(&mut clock, [true, false], 30);
+        let landed = run(&mut clock, [true, true], 1);
+        assert!((clock.angle(landed) - std::f64::consts::PI).abs() < 1e-12);
+        let later = landed + 0.1;
+        assert!((clock.angle(later) - 2.0 * std::f64::consts::PI * (0.5 + 0.15)).abs() < 1e-12);
+        // Then the right one: back to 0.
+        run(&mut clock, [false, true], 6);
+        let landed = run(&mut clock, [true, true], 1);
+        assert!(clock.angle(landed).abs() < 1e-12);
+        // Without the option the same feet change nothing.
+        let mut blind = GaitClock::new(&BipedConfig { gait_clock_reset: false, ..config });
+        blind.after_step([false, false], 0.0);
+        for k in 0..40 {
+            blind.after_step([k % 10 < 5, true], k as f64 * dt);
+        }
+        assert_eq!(blind.angle(1.0), free(1.0));
     }
 
     #[test]

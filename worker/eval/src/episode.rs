@@ -2,7 +2,7 @@
 //! that fitness functions, metrics and replays read.
 
 use crate::conditions::{EpisodeConditions, Ground, SensorNoise};
-use crate::controller::{Controller, observe};
+use crate::controller::{Controller, GaitClock, observe};
 use crate::sim::{BipedSim, LinkPose};
 use neatwalk_shared::biped::MAX_INPUTS;
 use rand::{Rng, SeedableRng};
@@ -98,9 +98,10 @@ pub fn run_episode_in(
         ..Trajectory::default()
     };
     let mut inputs = [0.0; MAX_INPUTS];
+    let mut clock = GaitClock::new(config);
     for step in 0..total_steps {
         if step % u64::from(config.control_every) == 0 {
-            let n = observe(&episode, robot, step as f64 * t.dt, config, &mut inputs);
+            let n = observe(&episode, robot, clock.angle(step as f64 * t.dt), config, &mut inputs);
             if let Some(noise) = &mut noise {
                 noise.apply(&mut inputs[..config.input_layout().noisy_count()]);
             }
@@ -139,13 +140,15 @@ pub fn run_episode_in(
         let pitch = f64::from(torso.pitch);
         let ankle_r = episode.link_pose(robot.joints[2].child);
         let ankle_l = episode.link_pose(robot.joints[5].child);
+        let contact = episode.foot_contacts();
+        clock.after_step(contact, (step + 1) as f64 * t.dt);
         t.records.push(StepRecord {
             torso_x: f64::from(torso.x),
             torso_z: f64::from(torso.z),
             pitch,
             vx: f64::from(vx),
             leg_angle: [f64::from(q[0]) + pitch, f64::from(q[3]) + pitch],
-            contact: episode.foot_contacts(),
+            contact,
             foot_x: [f64::from(ankle_r.x), f64::from(ankle_l.x)],
             effort: effort / robot.joints.len() as f64,
         });

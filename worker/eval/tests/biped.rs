@@ -174,6 +174,50 @@ fn the_balance_inputs_read_the_pitch_rate_and_the_contacts_the_episode_records()
 }
 
 #[test]
+fn a_resetting_clock_restarts_at_each_landing_the_episode_records() {
+    // The flailing robot's feet lift and land; the clock (inputs 15, 16) must read
+    // phase 0 (sin 0, cos 1) at the step after the right foot lands, 1/2 (sin 0, cos -1)
+    // after the left one, and run at 1.5 Hz from there.
+    let base = BipedConfig { fall_height: 0.0, gait_clock_hz: 1.5, ..BipedConfig::default() };
+    let mut r = FlailRecorder(RandomController::new(5, 24), Vec::new());
+    let t = run_episode(&sim(BipedConfig { gait_clock_reset: true, ..base.clone() }), &mut r, 1, Default::default());
+    let mut blind = FlailRecorder(RandomController::new(5, 24), Vec::new());
+    run_episode(&sim(base), &mut blind, 1, EpisodeOptions::default());
+    let dt = 1.0 / 120.0;
+    let swing = 6; // 0.05 s at 120 Hz
+    let (mut off, mut touched) = ([0usize; 2], [false; 2]);
+    let mut phase: Option<(f64, usize)> = None;
+    let mut landings = 0;
+    for (s, record) in t.records.iter().enumerate() {
+        for (k, &c) in record.contact.iter().enumerate() {
+            if c {
+                if touched[k] && off[k] >= swing {
+                    phase = Some((0.5 * k as f64, s + 1));
+                    landings += 1;
+                }
+                off[k] = 0;
+                touched[k] = true;
+            } else if touched[k] {
+                off[k] += 1;
+            }
+        }
+        let Some(inputs) = r.1.get(s + 1) else { break };
+        // The body inputs match the unreset run's until the first landing moves the
+        // controller's view of time.
+        let angle = match phase {
+            Some((p, from)) => 2.0 * std::f64::consts::PI * (p + 1.5 * (s + 1 - from) as f64 * dt),
+            None => {
+                assert_eq!(inputs[..], blind.1[s + 1][..], "step {}", s + 1);
+                2.0 * std::f64::consts::PI * 1.5 * (s + 1) as f64 * dt
+            }
+        };
+        assert!((inputs[15] - angle.sin()).abs() < 1e-9, "step {}: sin {} against {}", s + 1, inputs[15], angle.sin());
+        assert!((inputs[16] - angle.cos()).abs() < 1e-9, "step {}: cos {} against {}", s + 1, inputs[16], angle.cos());
+    }
+    assert!(landings >= 4, "{landings} landings: the test exercised nothing");
+}
+
+#[test]
 fn a_clocked_task_builds_17_input_networks() {
     let clocked = BipedConfig { gait_clock_hz: 1.0, ..BipedConfig::default() };
     let task = BipedTask::new(Objective::WalkDistance, clocked).unwrap();
