@@ -22,6 +22,13 @@
 //! compiles to `psadbw` on x86-64), without reading its genes. The bound is integer
 //! arithmetic, so every machine refuses the same pairs, and it only refuses pairs the
 //! definition refuses: no answer depends on it.
+//!
+//! Small genomes (XOR's, the pole tasks') have no coded stretch; there most pairs differ
+//! in structure, and a pack keeps each genome's innovations as a 64-bit mask (bit `i mod
+//! 64`). A bit set in one mask and not the other is an innovation of one genome the other
+//! lacks, distinct bits distinct innovations, so the popcount of the masks' XOR is at most
+//! `E + D`, and `min(c1, c2) * popcount / N` a lower bound of the distance: a pair it puts
+//! past the threshold is refused without the merge walk (on XOR, 9 of 10 refusals).
 
 use super::config::NeatConfig;
 use neatwalk_shared::Genome;
@@ -41,6 +48,8 @@ pub struct Packed<'a> {
     /// The byte codes of the pack's coded stretch, if this genome has them.
     codes: Option<&'a [u8]>,
     identity: usize,
+    /// The genome's [`innovation_mask`].
+    mask: u64,
 }
 
 /// Whether `distance(a, b, config) <= threshold`, always with the same answer as the
@@ -136,6 +145,8 @@ pub struct GenePack {
     codes: Vec<u8>,
     /// Whether genome `g` is coded.
     coded: Vec<bool>,
+    /// Per genome: its [`innovation_mask`].
+    masks: Vec<u64>,
 }
 
 impl GenePack {
@@ -152,6 +163,7 @@ impl GenePack {
             coding,
             codes: Vec::with_capacity((count + extra) * coding.prefix),
             coded: Vec::with_capacity(count + extra),
+            masks: Vec::with_capacity(count + extra),
         };
         pack.starts.push(0);
         for g in genomes {
@@ -167,6 +179,7 @@ impl GenePack {
         self.weights.extend(genome.connections.iter().map(|c| c.weight));
         self.starts.push(self.innovations.len());
         self.identity.push(identity);
+        self.masks.push(innovation_mask(genome));
         let Coding { prefix, step } = self.coding;
         let coded = identity >= prefix;
         self.coded.push(coded);
@@ -207,7 +220,14 @@ impl GenePack {
         // distance past the threshold); counted here in steps.
         let budget_per_gene = threshold * (1.0 + 1e-9) / config.weight_coefficient / step;
         let Some(mine) = me.codes.filter(|_| prefix > 0) else {
-            return (0..self.len()).find(|&k| within(me, self.get(k), config, threshold) && also(k));
+            // Innovation masks saturate past 64 genes, where the codes take over.
+            let floor = StructureFloor::new(me, config, threshold);
+            let genes = self.starts.windows(2).map(|w| w[1] - w[0]);
+            let mut candidates = self.masks.iter().zip(genes).enumerate();
+            return candidates.find_map(|(k, (&mask, genes))| {
+                let refused = floor.refuses(mask, genes);
+                (!refused && within(me, self.get(k), config, threshold) && also(k)).then_some(k)
+            });
         };
         let genes = self.starts.windows(2).map(|w| w[1] - w[0]);
         let candidates = self.codes.chunks_exact(prefix).zip(&self.coded).zip(genes).enumerate();
@@ -231,6 +251,7 @@ impl GenePack {
             weights: &self.weights[range],
             codes: self.coded[g].then(|| &self.codes[g * self.coding.prefix..(g + 1) * self.coding.prefix]),
             identity: self.identity[g],
+            mask: self.masks[g],
         }
     }
 
@@ -242,6 +263,7 @@ impl GenePack {
         self.identity.clear();
         self.codes.clear();
         self.coded.clear();
+        self.masks.clear();
     }
 }
 
@@ -318,6 +340,46 @@ fn lane_sums(a: &[f64], b: &[f64], give_up: f64) -> Option<(f64, usize)> {
         }
     }
     Some((total(&lane), n))
+}
+
+/// Refuses pairs whose innovation masks alone put them past a threshold (the module's
+/// doc): set up once for one genome and threshold, then one XOR, one popcount and one
+/// comparison a pair.
+struct StructureFloor {
+    mask: u64,
+    genes: usize,
+    /// `min(c1, c2)`; 0 refuses nothing.
+    coefficient: f64,
+    /// The threshold with the same relative margin as the other bounds, far above the
+    /// rounding of the definition's few operations.
+    limit: f64,
+    normalize_min_genes: usize,
+}
+
+impl StructureFloor {
+    fn new(me: Packed<'_>, config: &NeatConfig, threshold: f64) -> StructureFloor {
+        StructureFloor {
+            mask: me.mask,
+            genes: me.innovations.len(),
+            coefficient: config.excess_coefficient.min(config.disjoint_coefficient),
+            limit: threshold * (1.0 + 1e-9),
+            normalize_min_genes: config.normalize_min_genes,
+        }
+    }
+
+    /// Whether the genome with this mask and gene count is surely beyond the threshold.
+    #[inline]
+    fn refuses(&self, mask: u64, genes: usize) -> bool {
+        let differ = f64::from((self.mask ^ mask).count_ones());
+        let larger = self.genes.max(genes);
+        let n = if larger < self.normalize_min_genes { 1.0 } else { larger.max(1) as f64 };
+        self.coefficient * differ > self.limit * n
+    }
+}
+
+/// The mask of a genome's innovations: bit `i mod 64` for each innovation `i`.
+fn innovation_mask(genome: &Genome) -> u64 {
+    genome.connections.iter().fold(0, |mask, c| mask | 1 << (c.innovation % 64))
 }
 
 /// A lower bound of `sum |wa - wb|` over the coded genes, from their codes (`step`: the
@@ -558,5 +620,56 @@ mod tests {
             }
         }
         assert!(refused > pairs / 3, "the byte bound refuses only {refused} of {pairs} pairs");
+    }
+
+    #[test]
+    fn small_genomes_refused_by_their_masks_are_beyond_the_threshold() {
+        // XOR-sized genomes: 3 genes all share, a few of 40 more (innovations past 64 too,
+        // so residues collide), no coded stretch; the canonical preset's N = 1 below 20
+        // genes and also N = the larger count.
+        let (mut refused, mut pairs) = (0usize, 0usize);
+        for (seed, scattered, normalize) in [(1, 0.15, 20), (2, 0.05, 20), (3, 0.3, 0), (4, 0.1, 0)] {
+            let mut config = NeatConfig::preset(Preset::Canonical);
+            config.normalize_min_genes = normalize;
+            let config = &config;
+            let mut genomes = population(240, 3, 4.0, 0, scattered, seed);
+            for (n, g) in genomes.iter_mut().enumerate().filter(|(n, _)| n % 5 == 0) {
+                g.insert_connection(neatwalk_shared::ConnectionGene {
+                    innovation: 64 + n as u64 % 7,
+                    input: NodeId(0),
+                    output: NodeId(4),
+                    weight: 0.5,
+                    enabled: true,
+                });
+            }
+            let (reps, probes) = genomes.split_at(120);
+            let coding = Coding::fit(&genomes);
+            assert_eq!(coding.prefix, 0, "small genomes are not coded");
+            let pack = GenePack::new(reps, 0, coding);
+            let mut probe = GenePack::new(std::iter::empty(), 1, coding);
+            let mut distances: Vec<f64> =
+                probes.iter().flat_map(|p| reps.iter().map(move |r| distance(p, r, config))).collect();
+            distances.sort_by(f64::total_cmp);
+            for quantile in [0.0, 0.01, 0.05, 0.2, 0.5, 0.8] {
+                let threshold = distances[(quantile * (distances.len() - 1) as f64) as usize];
+                for (n, p) in probes.iter().enumerate() {
+                    probe.clear();
+                    probe.push(p);
+                    let me = probe.get(0);
+                    let naive = (0..reps.len()).find(|&k| distance(p, &reps[k], config) <= threshold);
+                    assert_eq!(pack.first_within(me, config, threshold, |_| true), naive, "seed {seed} probe {n}");
+                    let floor = StructureFloor::new(me, config, threshold);
+                    for (k, r) in reps.iter().enumerate() {
+                        let theirs = pack.get(k);
+                        if floor.refuses(theirs.mask, theirs.innovations.len()) {
+                            assert!(distance(p, r, config) > threshold, "seed {seed}: {n} and {k} refused");
+                            refused += 1;
+                        }
+                        pairs += usize::from(distance(p, r, config) > threshold);
+                    }
+                }
+            }
+        }
+        assert!(refused > pairs / 2, "the masks refuse only {refused} of {pairs} far pairs");
     }
 }
