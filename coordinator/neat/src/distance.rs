@@ -48,7 +48,7 @@ pub struct Packed<'a> {
     /// The byte codes of the pack's coded stretch, if this genome has them.
     codes: Option<&'a [u8]>,
     identity: usize,
-    /// The genome's [`innovation_mask`].
+    /// The genome's [`innovation_mask`] (0 in a coded pack).
     mask: u64,
 }
 
@@ -145,7 +145,7 @@ pub struct GenePack {
     codes: Vec<u8>,
     /// Whether genome `g` is coded.
     coded: Vec<bool>,
-    /// Per genome: its [`innovation_mask`].
+    /// Per genome: its [`innovation_mask`] (0 in a coded pack).
     masks: Vec<u64>,
 }
 
@@ -179,8 +179,10 @@ impl GenePack {
         self.weights.extend(genome.connections.iter().map(|c| c.weight));
         self.starts.push(self.innovations.len());
         self.identity.push(identity);
-        self.masks.push(innovation_mask(genome));
         let Coding { prefix, step } = self.coding;
+        // A coded pack's genomes are long enough to saturate a mask: 0 refuses nothing,
+        // and costs nothing to build.
+        self.masks.push(if prefix == 0 { innovation_mask(genome) } else { 0 });
         let coded = identity >= prefix;
         self.coded.push(coded);
         let (range, per_step) = (step * 255.0 / 2.0, 1.0 / step);
@@ -220,7 +222,8 @@ impl GenePack {
         // distance past the threshold); counted here in steps.
         let budget_per_gene = threshold * (1.0 + 1e-9) / config.weight_coefficient / step;
         let Some(mine) = me.codes.filter(|_| prefix > 0) else {
-            // Innovation masks saturate past 64 genes, where the codes take over.
+            // Innovation masks saturate past 64 genes, where the codes take over (a coded
+            // pack's masks are 0).
             let floor = StructureFloor::new(me, config, threshold);
             let genes = self.starts.windows(2).map(|w| w[1] - w[0]);
             let mut candidates = self.masks.iter().zip(genes).enumerate();
