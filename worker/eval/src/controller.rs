@@ -69,6 +69,7 @@ pub struct GaitClock {
 }
 
 impl GaitClock {
+    /// The clock of an episode under `config`, at phase 0 at time 0.
     pub fn new(config: &BipedConfig) -> GaitClock {
         GaitClock {
             hz: config.gait_clock_hz,
