@@ -547,6 +547,15 @@ mod tests {
             .collect()
     }
 
+    /// The distances of every probe-representative pair at these quantiles: thresholds
+    /// from "almost nothing matches" to "most pairs match".
+    fn thresholds_at(probes: &[Genome], reps: &[Genome], config: &NeatConfig, quantiles: &[f64]) -> Vec<f64> {
+        let mut distances: Vec<f64> =
+            probes.iter().flat_map(|p| reps.iter().map(move |r| distance(p, r, config))).collect();
+        distances.sort_by(f64::total_cmp);
+        quantiles.iter().map(|q| distances[(q * (distances.len() - 1) as f64) as usize]).collect()
+    }
+
     #[test]
     fn the_byte_bound_never_exceeds_the_weight_differences() {
         let wide = population(200, 96, 12.0, 0, 0.3, 3);
@@ -597,11 +606,7 @@ mod tests {
             let coding = Coding::fit(&genomes);
             let pack = GenePack::new(reps, 0, coding);
             let mut probe = GenePack::new(std::iter::empty(), 1, coding);
-            let mut distances: Vec<f64> =
-                probes.iter().flat_map(|p| reps.iter().map(move |r| distance(p, r, config))).collect();
-            distances.sort_by(f64::total_cmp);
-            for quantile in [0.0, 0.002, 0.01, 0.03, 0.1, 0.3, 0.6] {
-                let threshold = distances[(quantile * (distances.len() - 1) as f64) as usize];
+            for threshold in thresholds_at(probes, reps, config, &[0.0, 0.002, 0.01, 0.03, 0.1, 0.3, 0.6]) {
                 for (n, p) in probes.iter().enumerate() {
                     probe.clear();
                     probe.push(p);
@@ -650,11 +655,7 @@ mod tests {
             assert_eq!(coding.prefix, 0, "small genomes are not coded");
             let pack = GenePack::new(reps, 0, coding);
             let mut probe = GenePack::new(std::iter::empty(), 1, coding);
-            let mut distances: Vec<f64> =
-                probes.iter().flat_map(|p| reps.iter().map(move |r| distance(p, r, config))).collect();
-            distances.sort_by(f64::total_cmp);
-            for quantile in [0.0, 0.01, 0.05, 0.2, 0.5, 0.8] {
-                let threshold = distances[(quantile * (distances.len() - 1) as f64) as usize];
+            for threshold in thresholds_at(probes, reps, config, &[0.0, 0.01, 0.05, 0.2, 0.5, 0.8]) {
                 for (n, p) in probes.iter().enumerate() {
                     probe.clear();
                     probe.push(p);
@@ -663,12 +664,12 @@ mod tests {
                     assert_eq!(pack.first_within(me, config, threshold, |_| true), naive, "seed {seed} probe {n}");
                     let floor = StructureFloor::new(me, config, threshold);
                     for (k, r) in reps.iter().enumerate() {
-                        let theirs = pack.get(k);
+                        let (theirs, far) = (pack.get(k), distance(p, r, config) > threshold);
                         if floor.refuses(theirs.mask, theirs.innovations.len()) {
-                            assert!(distance(p, r, config) > threshold, "seed {seed}: {n} and {k} refused");
+                            assert!(far, "seed {seed}: {n} and {k} refused");
                             refused += 1;
                         }
-                        pairs += usize::from(distance(p, r, config) > threshold);
+                        pairs += usize::from(far);
                     }
                 }
             }
