@@ -11,7 +11,9 @@ use neatwalk_shared::{Evaluation, Genome, Network, Task};
 /// Evaluates every pending genome of the current generation with `threads` threads and
 /// returns `(genome id, evaluation)` in id order. Does not tell the population.
 pub fn evaluate_pending(population: &Population, task: &dyn Task, threads: usize) -> Vec<(u64, Evaluation)> {
-    let jobs: Vec<_> = population.pending().map(|m| (m.id, &m.genome, population.evaluation_seed(m.id))).collect();
+    // Sized up front: collected from a filter, the list would grow by reallocation.
+    let mut jobs = Vec::with_capacity(population.members().len());
+    jobs.extend(population.pending().map(|m| (m.id, &m.genome, population.evaluation_seed(m.id))));
     // One thread runs in line: the benchmarks run one population per core this way. Each
     // thread compiles genome after genome into one network's buffers.
     map_in_order_with(&jobs, threads, Network::default, |net, &(id, genome, seed)| {

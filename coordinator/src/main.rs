@@ -11,6 +11,10 @@ use neatwalk_coordinator::records::BestRecord;
 use neatwalk_coordinator::server::{ServeOptions, serve};
 use std::path::PathBuf;
 
+/// mimalloc, not glibc's malloc: see the workspace Cargo.toml.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(name = "coordinator", version = concat!(env!("CARGO_PKG_VERSION"), " (", env!("NEATWALK_GIT_REV"), ")"), about = "neatwalk coordinator and client")]
 struct Cli {

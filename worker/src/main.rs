@@ -8,6 +8,10 @@ use neatwalk_shared::{Genome, Network};
 use neatwalk_worker::client::{WorkerOptions, run};
 use std::path::PathBuf;
 
+/// mimalloc, not glibc's malloc: see the workspace Cargo.toml.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(name = "worker", version = concat!(env!("CARGO_PKG_VERSION"), " (", env!("NEATWALK_GIT_REV"), ")"), about = "neatwalk worker")]
 struct Cli {

@@ -357,27 +357,55 @@ struct StructureFloor {
     /// rounding of the definition's few operations.
     limit: f64,
     normalize_min_genes: usize,
+    /// The fewest differing bits that refuse a pair of genomes shorter than
+    /// `normalize_min_genes` (`N = 1`), 65 for none: that comparison, `coefficient * d >
+    /// limit`, done once for every `d` (it only grows with `d`), so that the scan of small
+    /// genomes (XOR's) compares integers.
+    unnormalised_refusal: u32,
 }
 
 impl StructureFloor {
     fn new(me: Packed<'_>, config: &NeatConfig, threshold: f64) -> StructureFloor {
+        let coefficient = config.excess_coefficient.min(config.disjoint_coefficient);
+        let limit = threshold * (1.0 + 1e-9);
         StructureFloor {
             mask: me.mask,
             genes: me.innovations.len(),
-            coefficient: config.excess_coefficient.min(config.disjoint_coefficient),
-            limit: threshold * (1.0 + 1e-9),
+            coefficient,
+            limit,
             normalize_min_genes: config.normalize_min_genes,
+            unnormalised_refusal: fewest_refusing(coefficient, limit),
         }
     }
 
     /// Whether the genome with this mask and gene count is surely beyond the threshold.
     #[inline]
     fn refuses(&self, mask: u64, genes: usize) -> bool {
-        let differ = f64::from((self.mask ^ mask).count_ones());
+        let differ = (self.mask ^ mask).count_ones();
         let larger = self.genes.max(genes);
-        let n = if larger < self.normalize_min_genes { 1.0 } else { larger.max(1) as f64 };
-        self.coefficient * differ > self.limit * n
+        if larger < self.normalize_min_genes {
+            return differ >= self.unnormalised_refusal;
+        }
+        self.coefficient * f64::from(differ) > self.limit * larger.max(1) as f64
     }
+}
+
+/// The smallest `d` in `0..=64` with `coefficient * d > limit` (65 if none): from the
+/// quotient's guess, corrected by the comparison itself, so the rounding is the one the
+/// comparison would see.
+fn fewest_refusing(coefficient: f64, limit: f64) -> u32 {
+    if coefficient.is_nan() || coefficient <= 0.0 {
+        return 65;
+    }
+    let refuses = |d: u32| coefficient * f64::from(d) > limit;
+    let mut d = (limit / coefficient).clamp(0.0, 65.0) as u32;
+    while d > 0 && refuses(d - 1) {
+        d -= 1;
+    }
+    while d <= 64 && !refuses(d) {
+        d += 1;
+    }
+    d
 }
 
 /// The mask of a genome's innovations: bit `i mod 64` for each innovation `i`.
@@ -628,6 +656,23 @@ mod tests {
             }
         }
         assert!(refused > pairs / 3, "the byte bound refuses only {refused} of {pairs} pairs");
+    }
+
+    #[test]
+    fn the_fewest_refusing_bits_are_the_comparisons_answer() {
+        let brute = |c: f64, l: f64| (0..=64).find(|&d| c * f64::from(d) > l).unwrap_or(65);
+        let mut cases = vec![(1.0, 3.0), (1.0, 0.0), (0.0, 1.0), (1.5, 1e9), (0.1, 0.3), (3.0, 0.9), (1.0, 64.0)];
+        let mut z = 7u64;
+        for _ in 0..10_000 {
+            z = neatwalk_shared::seed::splitmix64(z);
+            let c = [0.1, 0.3, 1.0, 1.5, 2.0 / 3.0][z as usize % 5];
+            // Limits on and next to the multiples of c, where the rounding decides.
+            let l = c * ((z >> 8) % 70) as f64 * (1.0 + 1e-9);
+            cases.extend([(c, l), (c, l.next_up()), (c, l.next_down().max(0.0))]);
+        }
+        for (c, l) in cases {
+            assert_eq!(fewest_refusing(c, l), brute(c, l), "coefficient {c}, limit {l}");
+        }
     }
 
     #[test]

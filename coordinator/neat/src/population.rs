@@ -308,7 +308,8 @@ impl Population {
         }
         let fits: Vec<f64> = self.members.iter().map(|m| m.fitness.expect("complete")).collect();
         let mut sorted = fits.clone();
-        sorted.sort_by(f64::total_cmp);
+        // Values equal under `total_cmp` are the same bits: no order among them to keep.
+        sorted.sort_unstable_by(f64::total_cmp);
         let n = sorted.len();
         let median = if n % 2 == 1 { sorted[n / 2] } else { 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]) };
         let best = self.best_index();

@@ -21,7 +21,7 @@ pub struct Extinction;
 /// Members of a species, best first (ties: earlier member first).
 fn ranked(s: &Species, scores: &[f64]) -> Vec<usize> {
     let mut m = s.members.clone();
-    m.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
+    m.sort_unstable_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
     m
 }
 
@@ -119,7 +119,9 @@ pub fn apportion(shares: &[f64], total: usize) -> Vec<usize> {
     let mut counts: Vec<usize> = exact.iter().map(|e| e.floor() as usize).collect();
     let mut left = total - counts.iter().sum::<usize>().min(total);
     let mut order: Vec<usize> = (0..shares.len()).collect();
-    order.sort_by(|&a, &b| (exact[b] - exact[b].floor()).total_cmp(&(exact[a] - exact[a].floor())).then(a.cmp(&b)));
+    order.sort_unstable_by(|&a, &b| {
+        (exact[b] - exact[b].floor()).total_cmp(&(exact[a] - exact[a].floor())).then(a.cmp(&b))
+    });
     for &i in order.iter().cycle() {
         if left == 0 {
             break;
@@ -258,7 +260,7 @@ pub fn delta_coding(
     stagnation::update(species, scores, generation);
     let champions: Vec<usize> = species.iter().map(|s| ranked(s, scores)[0]).collect();
     let mut order: Vec<usize> = (0..species.len()).collect();
-    order.sort_by(|&a, &b| scores[champions[b]].total_cmp(&scores[champions[a]]).then(a.cmp(&b)));
+    order.sort_unstable_by(|&a, &b| scores[champions[b]].total_cmp(&scores[champions[a]]).then(a.cmp(&b)));
     order.truncate(2);
     let half = config.population_size / 2;
     let quotas = if order.len() == 2 { [config.population_size - half, half] } else { [config.population_size, 0] };

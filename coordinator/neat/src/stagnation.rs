@@ -17,10 +17,12 @@ pub fn update(species: &mut [Species], scores: &[f64], generation: u64) {
 /// Which species may still reproduce: the non-stagnant ones, plus the
 /// `species_elitism` species with the best current scores whatever their age.
 pub fn survivors(species: &[Species], scores: &[f64], generation: u64, config: &NeatConfig) -> Vec<bool> {
-    let current_best = |s: &Species| s.members.iter().map(|&m| scores[m]).fold(f64::NEG_INFINITY, f64::max);
+    let current_best: Vec<f64> =
+        species.iter().map(|s| s.members.iter().map(|&m| scores[m]).fold(f64::NEG_INFINITY, f64::max)).collect();
     let mut order: Vec<usize> = (0..species.len()).collect();
-    // Best current score first; ties broken by the older species.
-    order.sort_by(|&a, &b| current_best(&species[b]).total_cmp(&current_best(&species[a])).then(a.cmp(&b)));
+    // Best current score first; ties broken by the older species (a total order: an
+    // unstable sort gives the stable one's result).
+    order.sort_unstable_by(|&a, &b| current_best[b].total_cmp(&current_best[a]).then(a.cmp(&b)));
     let mut keep: Vec<bool> =
         species.iter().map(|s| generation - s.last_improved < u64::from(config.stagnation_generations)).collect();
     for &i in order.iter().take(config.species_elitism) {

@@ -7,6 +7,10 @@ use clap::Parser;
 use neatwalk_coordinator::bench;
 use neatwalk_neat::{NeatConfig, Preset};
 
+/// mimalloc, not glibc's malloc: see the workspace Cargo.toml.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(
     version,

@@ -5,6 +5,10 @@
 
 use neatwalk_coordinator::service_bench;
 
+/// mimalloc, not glibc's malloc: see the workspace Cargo.toml.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     neatwalk_shared::logging::init("warn");

@@ -4,6 +4,10 @@
 use clap::Parser;
 use neatwalk_shared::biped::BipedConfig;
 
+/// mimalloc, not glibc's malloc: see the workspace Cargo.toml.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(version, about = "Biped simulator benchmark")]
 struct Args {
