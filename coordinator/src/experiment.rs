@@ -332,6 +332,8 @@ impl Experiment {
             }
             _ => ConfigError::new("task", e),
         })?;
+        let (inputs, _) = registry::task_shape(&experiment.task, &task).expect("the task was just built");
+        neat.check_inputs(inputs, "neat")?;
         if evaluation.curriculum_generations > 0 && !is_biped {
             return Err(ConfigError::new(
                 "evaluation.curriculum_generations",
@@ -530,6 +532,15 @@ mod tests {
         let walk = XOR.replace("\"xor\"", "\"biped-walk\"");
         assert_eq!(key(&format!("{walk}[task]\nphysics_hz = 5.0\n")), "task.physics_hz");
         assert!(Experiment::parse(&format!("{walk}[task]\nphysics_hz = 240.0\n")).is_ok());
+        // Input indices are checked against the task's inputs (XOR has 3).
+        let unconnected = |list: &str| {
+            XOR.replace("preset = \"canonical\"", &format!("preset = \"canonical\"\nunconnected_inputs = {list}"))
+        };
+        assert!(Experiment::parse(&unconnected("[2]")).is_ok());
+        let e = Experiment::parse(&unconnected("[0, 3]")).unwrap_err();
+        assert!(e.key == "neat.unconnected_inputs[1]" && e.problem.contains("3 inputs"), "{e}");
+        assert_eq!(key(&unconnected("[1, 1]")), "neat.unconnected_inputs[1]");
+        assert_eq!(key(&unconnected("[-1]")), "neat.unconnected_inputs");
     }
 
     #[test]

@@ -552,3 +552,24 @@ fn a_stored_state_with_a_stagnation_count_ahead_of_its_generation_still_advances
     tell_all(&mut forged, |_, _| -1000.0);
     assert_eq!(forged.advance().unwrap().generation, 1);
 }
+
+#[test]
+fn unconnected_inputs_start_unconnected_and_selection_may_connect_them() {
+    let mut config = busy_config(Preset::Canonical);
+    config.unconnected_inputs = vec![1, 3];
+    let mut p = Population::new(config.clone(), 4, 2, 7);
+    let feeds = |g: &Genome, input: u32| g.connections.iter().any(|c| c.input.0 == input);
+    for m in p.members() {
+        assert_eq!(m.genome.connections.len(), 4, "inputs 0 and 2 to both outputs");
+        assert!(!feeds(&m.genome, 1) && !feeds(&m.genome, 3) && feeds(&m.genome, 0) && feeds(&m.genome, 2));
+    }
+    // A fitness that pays for a gene from input 3: add-connection finds one, selection keeps it.
+    for _ in 0..15 {
+        tell_all(&mut p, |_, g| g.connections.iter().filter(|c| c.enabled && c.input.0 == 3).count() as f64);
+        p.advance().unwrap();
+    }
+    assert!(p.members().iter().any(|m| feeds(&m.genome, 3)), "no genome ever connected input 3");
+    // The default start is the fully connected one.
+    config.unconnected_inputs.clear();
+    assert!(Population::new(config, 4, 2, 7).members().iter().all(|m| m.genome.connections.len() == 8));
+}

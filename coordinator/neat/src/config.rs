@@ -98,6 +98,12 @@ pub struct NeatConfig {
     // ---- genes
     /// Initial connection weights are uniform in `[-initial_weight_range, initial_weight_range]`.
     pub initial_weight_range: f64,
+    /// Inputs (0-based indices) that generation 0 leaves unconnected; every other input is
+    /// connected to every output as usual. "Add connection" may connect them later, so
+    /// selection decides whether they are used (as FS-NEAT does for all inputs). Empty: the
+    /// fully connected start. (Absent from states saved before it existed: empty.)
+    #[serde(default)]
+    pub unconnected_inputs: Vec<u32>,
     /// Weights are clamped to `[-weight_max, weight_max]` after every mutation.
     pub weight_max: f64,
     /// Activation of hidden nodes.
@@ -256,6 +262,7 @@ impl NeatConfig {
                 population_size: 40,
                 fitness_direction: FitnessDirection::Maximize,
                 initial_weight_range: 1.0,
+                unconnected_inputs: Vec::new(),
                 weight_max: 1.0e6,
                 hidden_activation: Activation::TwoTanh,
                 output_activation: Activation::TwoTanh,
@@ -312,6 +319,7 @@ impl NeatConfig {
                 population_size: 150,
                 fitness_direction: FitnessDirection::Maximize,
                 initial_weight_range: 1.0,
+                unconnected_inputs: Vec::new(),
                 weight_max: 8.0,
                 hidden_activation: Activation::SteepSigmoid,
                 output_activation: Activation::SteepSigmoid,
@@ -497,6 +505,27 @@ impl NeatConfig {
         count("population_stagnation_generations", self.population_stagnation_generations as usize, 0, 1_000_000)?;
         count("elitism", self.elitism, 0, 100_000)?;
         count("elitism_min_species_size", self.elitism_min_species_size, 1, 100_000)?;
+        Ok(())
+    }
+
+    /// Checks the keys that depend on the task's input count (`unconnected_inputs`): every
+    /// index names an input, none twice.
+    pub fn check_inputs(&self, num_inputs: u32, prefix: &str) -> Result<(), ConfigError> {
+        let key = format!("{prefix}.unconnected_inputs");
+        for (i, &input) in self.unconnected_inputs.iter().enumerate() {
+            if input >= num_inputs {
+                return Err(ConfigError::new(
+                    format!("{key}[{i}]"),
+                    format!(
+                        "must be an input index in [0, {}], got {input} (the task has {num_inputs} inputs)",
+                        num_inputs.saturating_sub(1)
+                    ),
+                ));
+            }
+            if self.unconnected_inputs[..i].contains(&input) {
+                return Err(ConfigError::new(format!("{key}[{i}]"), format!("input {input} is listed twice")));
+            }
+        }
         Ok(())
     }
 }

@@ -101,8 +101,10 @@ pub struct Population {
 pub const MAX_SEED_ID: u64 = 1 << 24;
 
 impl Population {
-    /// A fresh run: `population_size` fully connected genomes (every input to every
-    /// output, weights uniform in `±initial_weight_range`), generation 0.
+    /// A fresh run: `population_size` fully connected genomes (every input but the
+    /// config's `unconnected_inputs` to every output, weights uniform in
+    /// `±initial_weight_range`), generation 0. The config must have passed
+    /// [`NeatConfig::check_inputs`] for `num_inputs`.
     pub fn new(config: NeatConfig, num_inputs: u32, num_outputs: u32, seed: u64) -> Population {
         let registry = InnovationRegistry::new(num_inputs, num_outputs);
         let mut p = Population {
@@ -176,7 +178,7 @@ impl Population {
             let mut g = Genome::empty(num_inputs, num_outputs, self.config.output_activation);
             g.network = self.config.network;
             for o in g.output_ids() {
-                for i in 0..num_inputs {
+                for i in (0..num_inputs).filter(|i| !self.config.unconnected_inputs.contains(i)) {
                     let input = neatwalk_shared::NodeId(i);
                     let innovation = self.registry.connection(input, o);
                     let weight = symmetric(&mut self.rng, self.config.initial_weight_range);
