@@ -64,10 +64,9 @@ fn main() -> anyhow::Result<()> {
         println!("{json}");
         return Ok(());
     }
-    if bench::validation_task(&args.task, config.output_activation).is_none() {
+    let Some(task) = bench::validation_task(&args.task, config.output_activation) else {
         bail!("unknown task {:?}: expected xor, dpv, dpnv, engine or export", args.task);
-    }
-    let task = bench::validation_task(&args.task, config.output_activation).expect("checked above");
+    };
     config.check_inputs(task.input_names().len() as u32, "neat")?;
     let max = args.max_evaluations.unwrap_or(if args.task == "dpnv" { 400_000 } else { 100_000 });
     let outcomes = bench::run_many(&args.task, &config, args.runs, args.seed, max, threads);
