@@ -334,9 +334,9 @@ fn an_evolved_walker_walks_as_far_on_0_1_mm_ground_as_on_nanometre_flat_ground()
     // Issue 12's check of the ground: 0.1 mm of roughness, which no robot of this size feels,
     // must not change how far a walker gets. The walker was selected on 0.1 mm ground (its
     // best picked on validation episodes); it is judged on the 100 held-out episodes of
-    // `coordinator evaluate` on each ground, the flat one a height field of +-1 nm (the
-    // ground the flat-trained walkers were made on; on the box ground of roughness 0 this
-    // walker falls at 0.64 s, docs/RESULTS.md). Median distance within 5 %, and it walks
+    // `coordinator evaluate` on each ground, the flat one a height field of +-1 nm (the flat
+    // ground of the walkers trained with two solver passes; on the box ground of roughness 0
+    // this walker falls at 0.64 s, docs/RESULTS.md). Median distance within 5 %, and it walks
     // (>= 2 m; alternating steps in every 8 s window in at least 40 episodes) on both.
     let f: WalkerFixture = serde_json::from_str(include_str!("fixtures/walker-0.1mm.json")).unwrap();
     let judge = |roughness: f64| {
