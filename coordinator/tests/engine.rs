@@ -120,6 +120,8 @@ proptest! {
         let mut config = busy_config(preset);
         config.network = NetworkKind::Recurrent;
         let mut p = Population::new(config, 3, 2, seed);
+        let names: Vec<String> = ["a", "b", "c"].map(String::from).to_vec();
+        let outputs: Vec<String> = ["x", "y"].map(String::from).to_vec();
         let mut cyclic = 0;
         let mut fed_back = 0;
         for _ in 0..10 {
@@ -140,6 +142,9 @@ proptest! {
                 prop_assert_eq!(&json, &m.genome);
                 let wire = neatwalk_proto::genome_from_proto(&neatwalk_proto::genome_to_proto(&m.genome)).unwrap();
                 prop_assert_eq!(&wire, &m.genome);
+                // Every one can be drawn (results folders draw the best), each node once.
+                let svg = neatwalk_render::plot::network(&m.genome, &names, &outputs);
+                prop_assert_eq!(svg.matches("class=\"node\"").count(), m.genome.nodes.len());
                 let mut net = Network::compile(&m.genome).unwrap();
                 let mut out = [0.0; 2];
                 for step in 0..5 {

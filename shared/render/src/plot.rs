@@ -294,9 +294,11 @@ pub fn network(genome: &neatwalk_shared::Genome, input_names: &[String], output_
             break;
         }
     }
+    // A hidden node reached by no forward gene (fed only by disabled or recurrent genes)
+    // has depth 0: it still gets a hidden column, between the inputs and the outputs.
     let hidden_depth =
-        genome.nodes.iter().zip(&depth).filter(|(n, _)| n.kind == NodeKind::Hidden).map(|(_, d)| *d).max().unwrap_or(0);
-    let columns = hidden_depth + 1;
+        genome.nodes.iter().zip(&depth).filter(|(n, _)| n.kind == NodeKind::Hidden).map(|(_, d)| (*d).max(1)).max();
+    let columns = hidden_depth.unwrap_or(0) + 1;
     let column = |i: usize| match genome.nodes[i].kind {
         NodeKind::Input => 0,
         NodeKind::Output => columns,
@@ -621,6 +623,35 @@ mod tests {
         assert!(svg.contains("marker-end=\"url(#back)\"") && svg.contains("recurrent gene"), "legend and arrows");
         assert!(recurrent_genes(&ff).iter().all(|b| !b), "a feed-forward genome has none");
         assert!(!network(&ff, &names, &outputs).contains("recurrent"));
+    }
+
+    #[test]
+    fn a_hidden_node_fed_only_by_feedback_is_drawn_between_inputs_and_outputs() {
+        // A recurrent genome whose only hidden node hangs off the output (output -> hidden
+        // -> output): no forward gene reaches it, so its depth is 0. Drawing such a best
+        // genome once panicked and took a sweep's results folders down with it.
+        use neatwalk_shared::{Activation, ConnectionGene, Genome, NetworkKind, NodeGene, NodeId, NodeKind};
+        let mut g = Genome::empty(2, 1, Activation::SteepSigmoid);
+        g.network = NetworkKind::Recurrent;
+        g.insert_node(NodeGene { id: NodeId(3), kind: NodeKind::Hidden, bias: 0.0, activation: Activation::Tanh });
+        for (innovation, (a, b)) in [(0, 2), (1, 2), (2, 3), (3, 2)].into_iter().enumerate() {
+            g.insert_connection(ConnectionGene {
+                innovation: innovation as u64,
+                input: NodeId(a),
+                output: NodeId(b),
+                weight: 0.5,
+                enabled: true,
+            });
+        }
+        g.validate().unwrap();
+        let names = ["a".to_string(), "b".to_string()];
+        let svg = network(&g, &names, &["out".to_string()]);
+        let cx = |id: u32| -> f64 {
+            let line = svg.lines().find(|l| l.contains(&format!("class=\"node\" data-id=\"{id}\""))).unwrap();
+            line.split("cx=\"").nth(1).unwrap().split('"').next().unwrap().parse().unwrap()
+        };
+        assert_eq!(svg.matches("class=\"node\"").count(), 4);
+        assert!(cx(0) < cx(3) && cx(3) < cx(2), "hidden at {} between input {} and output {}", cx(3), cx(0), cx(2));
     }
 
     #[test]
