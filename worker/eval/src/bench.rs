@@ -1,7 +1,8 @@
 //! The `sim-bench` benchmark: cost and stability of the simulator.
 
+use crate::conditions::EpisodeConditions;
 use crate::controller::{Controller, HoldController, NetworkController, RandomController};
-use crate::episode::{EpisodeOptions, Trajectory, run_episode};
+use crate::episode::{EpisodeOptions, Trajectory, run_episode, run_episode_in};
 use crate::robot::RobotModel;
 use crate::sim::BipedSim;
 use neatwalk_shared::biped::BipedConfig;
@@ -75,6 +76,32 @@ pub fn time_episodes(
     (median(&ms), median(&us), all)
 }
 
+/// How far two held-pose episodes on flat ground drift apart when they start from two
+/// starts that differ only by rounding: `a` and `b` (nominal, or `start_pose` with zero
+/// offsets, which sets the pose through the multibody's kinematics and moves the links by
+/// a few 1e-7 m). At each of `at_seconds`: the largest difference of any link's x, z
+/// (m) or pitch (rad); the last recorded pose if an episode ended earlier. Evolved gaits
+/// are only as repeatable as this: a controller selected from one start meets another.
+pub fn start_divergence(sim: &BipedSim, a: &EpisodeConditions, b: &EpisodeConditions, at_seconds: &[f64]) -> Vec<f64> {
+    let run = |c: &EpisodeConditions| {
+        let options = EpisodeOptions { frame_every: Some(1), ..EpisodeOptions::default() };
+        run_episode_in(sim, &mut HoldController([0.0; 6]), c, &mut ChaCha8Rng::seed_from_u64(0), 0, options).frames
+    };
+    let (fa, fb) = (run(a), run(b));
+    at_seconds
+        .iter()
+        .map(|&s| {
+            let k = ((s * sim.config().physics_hz).round() as usize).min(fa.len().min(fb.len()) - 1);
+            fa[k]
+                .iter()
+                .zip(&fb[k])
+                .map(|(p, q)| (p.x - q.x).abs().max((p.z - q.z).abs()).max((p.pitch - q.pitch).abs()))
+                .fold(0.0f32, f32::max)
+                .into()
+        })
+        .collect()
+}
+
 /// Runs the whole benchmark and returns its JSON summary (the table goes to stdout).
 pub fn run(config: &BipedConfig, random_episodes: usize) -> serde_json::Value {
     let robot = RobotModel::builtin();
@@ -125,6 +152,10 @@ pub fn run(config: &BipedConfig, random_episodes: usize) -> serde_json::Value {
     }
     let ns_per_activation = start.elapsed().as_secs_f64() * 1e9 / activations as f64;
 
+    let nominal = EpisodeConditions::nominal(robot.links.len());
+    let rounded = EpisodeConditions { start_pose: Some([0.0; 7]), ..nominal.clone() };
+    let divergence = start_divergence(&sim, &nominal, &rounded, &[0.0, 1.0, 4.0]);
+
     // Scaling: the same random episodes on one thread, then split over two.
     let batch = 16;
     let one = Instant::now();
@@ -162,6 +193,10 @@ pub fn run(config: &BipedConfig, random_episodes: usize) -> serde_json::Value {
         "{random_episodes} random episodes: NaN {nan_seen}, max link speed {max_speed:.2} m/s; two threads {:.2}x one",
         one / two
     );
+    println!(
+        "two held-pose starts {:.1e} m apart (rounding): {:.1e} apart after 1 s, {:.1e} after 4 s",
+        divergence[0], divergence[1], divergence[2]
+    );
     serde_json::json!({
         "physics_hz": config.physics_hz,
         "solver_iterations": config.solver_iterations,
@@ -178,5 +213,27 @@ pub fn run(config: &BipedConfig, random_episodes: usize) -> serde_json::Value {
         "random_episodes": random_episodes,
         "two_thread_speedup": one / two,
         "ns_per_network_activation": ns_per_activation,
+        "start_divergence_0s": divergence[0],
+        "start_divergence_1s": divergence[1],
+        "start_divergence_4s": divergence[2],
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn two_starts_differ_by_rounding_and_one_start_repeats_exactly() {
+        let sim = BipedSim::new(RobotModel::builtin(), BipedConfig::default());
+        let nominal = EpisodeConditions::nominal(sim.robot().links.len());
+        let rounded = EpisodeConditions { start_pose: Some([0.0; 7]), ..nominal.clone() };
+        // The same start twice: the same episode, bit for bit.
+        assert_eq!(start_divergence(&sim, &nominal, &nominal, &[0.0, 1.0, 4.0]), vec![0.0; 3]);
+        // Through the kinematics with zero offsets: apart by rounding at the start, and
+        // farther later (the figure sim-bench prints).
+        let d = start_divergence(&sim, &nominal, &rounded, &[0.0, 1.0]);
+        assert!(d[0] > 0.0 && d[0] < 1e-6, "{d:?}");
+        assert!(d[1] > d[0], "{d:?}");
+    }
 }
