@@ -76,11 +76,11 @@ pub fn time_episodes(
     (median(&ms), median(&us), all)
 }
 
-/// How far two held-pose episodes on flat ground drift apart when they start from two
-/// starts that differ only by rounding: `a` and `b` (nominal, or `start_pose` with zero
-/// offsets, which sets the pose through the multibody's kinematics and moves the links by
-/// a few 1e-7 m). At each of `at_seconds`: the largest difference of any link's x, z
-/// (m) or pitch (rad); the last recorded pose if an episode ended earlier. Evolved gaits
+/// How far two held-pose episodes drift apart whose conditions `a` and `b` differ only in
+/// where they start (e.g. the nominal start against `start_pose` with zero offsets, which
+/// sets the pose through the multibody's kinematics and moves the links by a few 1e-7 m
+/// of rounding). At each of `at_seconds`: the largest difference of any link's x, z (m)
+/// or pitch (rad), from the last recorded pose if an episode ended earlier. Evolved gaits
 /// are only as repeatable as this: a controller selected from one start meets another.
 pub fn start_divergence(sim: &BipedSim, a: &EpisodeConditions, b: &EpisodeConditions, at_seconds: &[f64]) -> Vec<f64> {
     let run = |c: &EpisodeConditions| {
