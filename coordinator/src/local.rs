@@ -6,7 +6,7 @@
 
 use neatwalk_eval::parallel::map_in_order_with;
 use neatwalk_neat::Population;
-use neatwalk_shared::{Evaluation, Genome, Network, Task};
+use neatwalk_shared::{Evaluation, Genome, GenomeError, Network, Task};
 
 /// Evaluates every pending genome of the current generation with `threads` threads and
 /// returns `(genome id, evaluation)` in id order. Does not tell the population.
@@ -21,10 +21,11 @@ pub fn evaluate_pending(population: &Population, task: &dyn Task, threads: usize
     })
 }
 
-/// Compiles `genome` into `net`, reusing its buffers, and evaluates it.
+/// Compiles `genome`, valid, into `net`, reusing its buffers, and evaluates it.
 fn evaluate_into(net: &mut Network, task: &dyn Task, genome: &Genome, seed: u64) -> Evaluation {
-    // The engine only produces valid genomes (property-tested).
-    net.recompile(genome).expect("engine genome is valid");
+    // The genome comes from this process's engine, which only breeds valid genomes
+    // (property-tested); debug builds check it anyway.
+    net.recompile_trusted(genome);
     task.evaluate(net, seed)
 }
 
@@ -38,7 +39,14 @@ pub fn evaluate_generation(population: &mut Population, task: &dyn Task, threads
 }
 
 /// Evaluates one genome on the episodes `seeds` with `threads` threads; evaluations in
-/// seed order (the report's generalisation table).
-pub fn evaluate_episodes(task: &dyn Task, genome: &Genome, seeds: &[u64], threads: usize) -> Vec<Evaluation> {
-    map_in_order_with(seeds, threads, Network::default, |net, &seed| evaluate_into(net, task, genome, seed))
+/// seed order (the report's generalisation table). The genome may come from the store or
+/// a file, so it is checked first, once for all the episodes.
+pub fn evaluate_episodes(
+    task: &dyn Task,
+    genome: &Genome,
+    seeds: &[u64],
+    threads: usize,
+) -> Result<Vec<Evaluation>, GenomeError> {
+    genome.validate()?;
+    Ok(map_in_order_with(seeds, threads, Network::default, |net, &seed| evaluate_into(net, task, genome, seed)))
 }

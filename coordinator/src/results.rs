@@ -109,7 +109,7 @@ pub fn write(
         None => Vec::new(),
     };
     let generalisation = match (&task, best_overall) {
-        (Some(task), Some(b)) => Some(generalise(task, &b.genome)),
+        (Some(task), Some(b)) => Some(generalise(task, &b.genome)?),
         _ => None,
     };
     if let Some(g) = &generalisation {
@@ -193,7 +193,8 @@ pub fn validate(
         let (validation_fitness, fell) = match seen.get(&key) {
             Some(&scored) => scored,
             None => {
-                let runs = crate::local::evaluate_episodes(task, &best.genome, &seeds, threads);
+                let runs = crate::local::evaluate_episodes(task, &best.genome, &seeds, threads)
+                    .with_context(|| format!("generation {}'s best genome", record.generation))?;
                 let e = &experiment.evaluation;
                 let fitness = crate::episodes::aggregate(&runs, e.aggregate, e.quantile, false).fitness;
                 let fell = crate::generalisation::summarise(&runs).fell as f64 / runs.len() as f64;
@@ -218,10 +219,11 @@ pub const GENERALISATION_EPISODES: u64 = 100;
 
 /// The best genome on [`GENERALISATION_EPISODES`] held-out episodes of the run's own
 /// biped `task` (`coordinator evaluate` with no `--set`, run locally).
-fn generalise(task: &neatwalk_eval::task::BipedTask, genome: &neatwalk_shared::Genome) -> Summary {
+fn generalise(task: &neatwalk_eval::task::BipedTask, genome: &neatwalk_shared::Genome) -> anyhow::Result<Summary> {
     let seeds: Vec<u64> = (0..GENERALISATION_EPISODES).map(neatwalk_shared::seed::test_seed).collect();
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    crate::generalisation::summarise(&crate::local::evaluate_episodes(task, genome, &seeds, threads))
+    let runs = crate::local::evaluate_episodes(task, genome, &seeds, threads).context("the best genome")?;
+    Ok(crate::generalisation::summarise(&runs))
 }
 
 /// Generations whose best genome gets a gait GIF: four evenly spaced and the last.

@@ -1,7 +1,7 @@
 //! The NEAT engine through its public API: invariants (property tests), corner cases of
 //! reproduction, determinism and exact resume, and a short XOR run that solves.
 
-use neatwalk_coordinator::local::evaluate_generation;
+use neatwalk_coordinator::local::{evaluate_episodes, evaluate_generation};
 use neatwalk_eval::xor::Xor;
 use neatwalk_neat::config::{FitnessDirection, ReproductionScheme};
 use neatwalk_neat::distance::distance;
@@ -175,21 +175,25 @@ proptest! {
             }
         }
         genomes.sort_by_key(|g| splitmix64(seed ^ g.connections.len() as u64 ^ g.nodes.len() as u64));
-        let mut reused = Network::default();
+        // `trusted` compiles the same genomes without their check, as the local runs do.
+        let (mut reused, mut trusted) = (Network::default(), Network::default());
         for g in &genomes {
             reused.recompile(g).unwrap();
-            let mut fresh = Network::compile(g).unwrap();
-            prop_assert_eq!(reused.kind(), fresh.kind());
-            prop_assert_eq!(reused.nodes(), fresh.nodes());
-            prop_assert_eq!(reused.sources(), fresh.sources());
-            prop_assert_eq!(reused.weights(), fresh.weights());
-            prop_assert_eq!(reused.output_slots(), fresh.output_slots());
-            let (mut a, mut b) = ([0.0; 2], [0.0; 2]);
-            for step in 0..4 {
-                let inputs = [1.0, -0.5, step as f64];
-                reused.activate(&inputs, &mut a);
-                fresh.activate(&inputs, &mut b);
-                prop_assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits));
+            trusted.recompile_trusted(g);
+            for net in [&mut reused, &mut trusted] {
+                let mut fresh = Network::compile(g).unwrap();
+                prop_assert_eq!(net.kind(), fresh.kind());
+                prop_assert_eq!(net.nodes(), fresh.nodes());
+                prop_assert_eq!(net.sources(), fresh.sources());
+                prop_assert_eq!(net.weights(), fresh.weights());
+                prop_assert_eq!(net.output_slots(), fresh.output_slots());
+                let (mut a, mut b) = ([0.0; 2], [0.0; 2]);
+                for step in 0..4 {
+                    let inputs = [1.0, -0.5, step as f64];
+                    net.activate(&inputs, &mut a);
+                    fresh.activate(&inputs, &mut b);
+                    prop_assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits));
+                }
             }
             // A broken genome is refused as `compile` refuses it, and the buffers still
             // take the next genome.
@@ -257,6 +261,18 @@ fn thread_count_does_not_change_the_run() {
         assert_eq!(one.advance().unwrap(), two.advance().unwrap());
     }
     assert_eq!(one.to_json(), two.to_json());
+}
+
+#[test]
+fn episodes_of_a_stored_genome_are_refused_if_it_is_broken() {
+    // A genome from the store or a file is checked before its episodes run (the engine's
+    // own are compiled without the check); a broken one is an error naming the gene.
+    let xor = Xor { output_activation: Activation::SteepSigmoid };
+    let mut genome = Population::new(NeatConfig::preset(Preset::Canonical), 3, 1, 4).members()[0].genome.clone();
+    assert_eq!(evaluate_episodes(&xor, &genome, &[1, 2], 1).unwrap().len(), 2);
+    genome.connections[1].weight = f64::INFINITY;
+    let err = evaluate_episodes(&xor, &genome, &[1, 2], 1).unwrap_err().to_string();
+    assert!(err.contains("connections[1]") && err.contains("non-finite weight"), "{err}");
 }
 
 #[test]

@@ -259,8 +259,35 @@ impl Genome {
     /// grouping, without allocating once the buffers have grown to the genome's size.
     pub fn validate_into(&self, buffers: &mut CheckBuffers) -> Result<(), GenomeError> {
         self.check_nodes()?;
+        self.group_enabled(buffers, true)?;
+        let CheckBuffers { offsets, sources, ends, cycle_state, cycle_stack } = buffers;
+        ends.sort_unstable();
+        if let Some(pair) = ends.windows(2).find(|w| w[0] == w[1]) {
+            return Err(self.duplicate_error(pair[0]));
+        }
+        if self.network == NetworkKind::FeedForward
+            && let Some(node) = self.find_cycle(offsets, sources, cycle_state, cycle_stack)
+        {
+            return Err(GenomeError::Cycle(node));
+        }
+        Ok(())
+    }
+
+    /// The grouping of [`Genome::validate_into`] without its checks, for a genome this
+    /// process's engine bred: its operators keep every invariant (property-tested), and
+    /// for XOR-sized genomes the checks cost a sixth of a run. Debug builds still check.
+    /// A genome from the wire or a file must go through [`Genome::validate_into`].
+    pub(crate) fn group_trusted_into(&self, buffers: &mut CheckBuffers) {
+        debug_assert_eq!(self.validate(), Ok(()), "a trusted genome breaks an invariant");
+        // Infallible without the checks.
+        let _ = self.group_enabled(buffers, false);
+    }
+
+    /// Groups the enabled genes by target into `buffers.offsets` and `buffers.sources`
+    /// and leaves each gene's endpoints in `buffers.ends`; with `check`, refuses the
+    /// first gene that breaks a per-gene invariant. The node genes must be well formed.
+    fn group_enabled(&self, buffers: &mut CheckBuffers, check: bool) -> Result<(), GenomeError> {
         let n = self.nodes.len();
-        let feed_forward = self.network == NetworkKind::FeedForward;
         // `check_nodes` passed: inputs and outputs sit at the index of their id.
         let io = (self.num_inputs + self.num_outputs) as usize;
         let index_of = |id: NodeId| match id.0 as usize {
@@ -269,30 +296,21 @@ impl Genome {
         };
         // Per gene, its endpoints' node indices as one key `from << 32 | to`: the grouping
         // below reads them in gene order, the duplicate check then sorts them.
-        let CheckBuffers { offsets, sources, ends, cycle_state, cycle_stack } = buffers;
+        let CheckBuffers { offsets, sources, ends, .. } = buffers;
         ends.clear();
         // `offsets[i]`: first the number of enabled genes into node `i`.
         offsets.clear();
         offsets.resize(n + 1, 0);
         for (index, c) in self.connections.iter().enumerate() {
             let bad = |problem: String| Err(GenomeError::BadConnection { index, innovation: c.innovation, problem });
-            if index > 0 && self.connections[index - 1].innovation >= c.innovation {
+            if check && index > 0 && self.connections[index - 1].innovation >= c.innovation {
                 return bad("innovation numbers not strictly increasing".into());
             }
             let (Some(a), Some(b)) = (index_of(c.input), index_of(c.output)) else {
                 return bad(format!("refers to a missing node ({} -> {})", c.input, c.output));
             };
-            if self.nodes[a].kind == NodeKind::Output && feed_forward {
-                return bad(format!("starts at output node {} (allowed only in a recurrent genome)", c.input));
-            }
-            if self.nodes[b].kind == NodeKind::Input {
-                return bad(format!("ends at input node {}", c.output));
-            }
-            if a == b && feed_forward {
-                return bad(format!("self loop on node {} (allowed only in a recurrent genome)", c.input));
-            }
-            if !c.weight.is_finite() {
-                return bad(format!("non-finite weight {}", c.weight));
+            if check {
+                self.check_gene(index, a, b)?;
             }
             ends.push((a as u64) << 32 | b as u64);
             offsets[b] += u32::from(c.enabled);
@@ -312,12 +330,26 @@ impl Genome {
             *end -= 1;
             sources[*end as usize] = ((key >> 32) as u32, c.weight);
         }
-        ends.sort_unstable();
-        if let Some(pair) = ends.windows(2).find(|w| w[0] == w[1]) {
-            return Err(self.duplicate_error(pair[0]));
+        Ok(())
+    }
+
+    /// The invariants of gene `index` past its innovation order and its endpoints' being
+    /// there (the nodes at indices `a` and `b`).
+    fn check_gene(&self, index: usize, a: usize, b: usize) -> Result<(), GenomeError> {
+        let c = &self.connections[index];
+        let bad = |problem: String| Err(GenomeError::BadConnection { index, innovation: c.innovation, problem });
+        let feed_forward = self.network == NetworkKind::FeedForward;
+        if self.nodes[a].kind == NodeKind::Output && feed_forward {
+            return bad(format!("starts at output node {} (allowed only in a recurrent genome)", c.input));
         }
-        if feed_forward && let Some(node) = self.find_cycle(offsets, sources, cycle_state, cycle_stack) {
-            return Err(GenomeError::Cycle(node));
+        if self.nodes[b].kind == NodeKind::Input {
+            return bad(format!("ends at input node {}", c.output));
+        }
+        if a == b && feed_forward {
+            return bad(format!("self loop on node {} (allowed only in a recurrent genome)", c.input));
+        }
+        if !c.weight.is_finite() {
+            return bad(format!("non-finite weight {}", c.weight));
         }
         Ok(())
     }

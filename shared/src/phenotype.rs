@@ -6,7 +6,9 @@
 //! weights contiguously. [`Network::activate`] then walks two flat arrays and never
 //! allocates: the biped calls it at every control step.
 //! [`Network::recompile`] does the same into an existing network, reusing its buffers: the
-//! workers and the local runs compile genome after genome that way, without allocating.
+//! workers and the local runs compile genome after genome that way, without allocating;
+//! the local runs, whose genomes their own engine bred, skip the check
+//! ([`Network::recompile_trusted`]).
 //!
 //! The two kinds differ only in which values a node reads:
 //! - feed-forward: node `k` reads the values computed earlier in the same activation
@@ -78,13 +80,36 @@ impl Network {
     /// genome, and for XOR-sized networks the allocations cost as much as the check). On
     /// an error the network has no nodes and no outputs: compile again before use.
     pub fn recompile(&mut self, genome: &Genome) -> Result<(), GenomeError> {
+        self.clear();
+        genome.validate_into(&mut self.scratch.check)?;
+        self.build(genome);
+        Ok(())
+    }
+
+    /// [`Network::recompile`] for a genome this process's engine bred, without the
+    /// genome's check (its operators keep every invariant, property-tested; debug builds
+    /// still check and panic): the same network bit for bit. For XOR-sized genomes the
+    /// check is a sixth of a local run. A genome from the wire or a file must go through
+    /// [`Network::recompile`].
+    pub fn recompile_trusted(&mut self, genome: &Genome) {
+        self.clear();
+        genome.group_trusted_into(&mut self.scratch.check);
+        self.build(genome);
+    }
+
+    /// Empties the network (no nodes, no outputs) before a compile.
+    fn clear(&mut self) {
         self.nodes.clear();
         self.sources.clear();
         self.weights.clear();
         self.output_slots.clear();
         self.num_inputs = 0;
+    }
+
+    /// Builds the network from `genome`'s enabled genes grouped by target, which the
+    /// scratch's check buffers hold.
+    fn build(&mut self, genome: &Genome) {
         let CompileScratch { check, slot_of, order, stack } = &mut self.scratch;
-        genome.validate_into(check)?;
         let (offsets, incoming) = (&check.offsets, &check.sources);
         let n = genome.nodes.len();
         let num_inputs = genome.num_inputs as usize;
@@ -150,7 +175,6 @@ impl Network {
         if genome.network == NetworkKind::Recurrent {
             self.next.resize(order.len(), 0.0);
         }
-        Ok(())
     }
 
     /// Which kind of network this is.
@@ -282,6 +306,15 @@ mod tests {
         // hidden = relu(0.5 - 4) = 0; out = 1.0
         assert_eq!(out[0], 1.0);
         assert_eq!(net.output_activation(0), Activation::Identity);
+    }
+
+    #[test]
+    #[cfg(debug_assertions)]
+    #[should_panic(expected = "a trusted genome breaks an invariant")]
+    fn a_debug_build_still_checks_a_trusted_genome() {
+        let mut g = Genome::empty(1, 1, Activation::Identity);
+        g.insert_connection(conn(0, 0, 1, f64::NAN));
+        Network::default().recompile_trusted(&g);
     }
 
     #[test]
