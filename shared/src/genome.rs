@@ -279,8 +279,9 @@ impl Genome {
     /// A genome from the wire or a file must go through [`Genome::validate_into`].
     pub(crate) fn group_trusted_into(&self, buffers: &mut CheckBuffers) {
         debug_assert_eq!(self.validate(), Ok(()), "a trusted genome breaks an invariant");
-        // Infallible without the checks.
-        let _ = self.group_enabled(buffers, false);
+        // Without the checks only a gene naming a missing node fails, which the engine
+        // never breeds; failing loudly costs one branch.
+        self.group_enabled(buffers, false).expect("a trusted genome's genes name its nodes");
     }
 
     /// Groups the enabled genes by target into `buffers.offsets` and `buffers.sources`
