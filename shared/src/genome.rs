@@ -289,7 +289,8 @@ impl Genome {
     /// first gene that breaks a per-gene invariant. The node genes must be well formed.
     fn group_enabled(&self, buffers: &mut CheckBuffers, check: bool) -> Result<(), GenomeError> {
         let n = self.nodes.len();
-        // `check_nodes` passed: inputs and outputs sit at the index of their id.
+        // The node genes are well formed (`check_nodes` passed, or the genome is trusted):
+        // inputs and outputs sit at the index of their id.
         let io = (self.num_inputs + self.num_outputs) as usize;
         let index_of = |id: NodeId| match id.0 as usize {
             i if i < io => Some(i),
