@@ -309,20 +309,17 @@ impl Population {
             return Err(EngineError::Incomplete { generation: self.generation, pending });
         }
         let fits: Vec<f64> = self.members.iter().map(|m| m.fitness.expect("complete")).collect();
-        let mut sorted = fits.clone();
-        // Values equal under `total_cmp` are the same bits: no order among them to keep.
-        sorted.sort_unstable_by(f64::total_cmp);
-        let n = sorted.len();
-        let median = if n % 2 == 1 { sorted[n / 2] } else { 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]) };
+        let n = fits.len();
+        let [min_fitness, median, max_fitness] = order_statistics(&fits);
         let best = self.best_index();
         let bm = &self.members[best];
         Ok(GenerationStats {
             generation: self.generation,
             evaluations: n,
-            min_fitness: sorted[0],
+            min_fitness,
             mean_fitness: fits.iter().sum::<f64>() / n as f64,
             median_fitness: median,
-            max_fitness: sorted[n - 1],
+            max_fitness,
             best_id: bm.id,
             best_hidden_nodes: bm.genome.hidden_count(),
             best_enabled_connections: bm.genome.enabled_count(),
@@ -427,5 +424,45 @@ impl Population {
     /// Restores a run state written by [`Population::to_json`].
     pub fn from_json(text: &str) -> Result<Population, serde_json::Error> {
         serde_json::from_str(text)
+    }
+}
+
+/// `[min, median, max]` of a non-empty list (the median of an even count: the mean of the
+/// two middle values), in the order `f64::total_cmp` sorts them. By selection, not a sort:
+/// the same values (equal under `total_cmp` means the same bits) in linear time; the sort
+/// was 1 % of an XOR run's instructions.
+fn order_statistics(values: &[f64]) -> [f64; 3] {
+    let n = values.len();
+    assert!(n > 0, "order statistics of an empty list");
+    let mut ranked = values.to_vec();
+    let (below, &mut middle, _) = ranked.select_nth_unstable_by(n / 2, f64::total_cmp);
+    let median = match below.iter().copied().max_by(f64::total_cmp) {
+        Some(lower) if n.is_multiple_of(2) => 0.5 * (lower + middle),
+        _ => middle,
+    };
+    let min = values.iter().copied().min_by(f64::total_cmp).expect("non-empty");
+    let max = values.iter().copied().max_by(f64::total_cmp).expect("non-empty");
+    [min, median, max]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::order_statistics;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn order_statistics_are_those_of_the_sorted_list() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for n in 1..60 {
+            // Few distinct values, so that ties and equal middles occur; signed zeros too.
+            let values: Vec<f64> =
+                (0..n).map(|_| [-0.0, 0.0, 1.5, -2.0, 3.25, 1e300][rng.random_range(0..6)]).collect();
+            let mut sorted = values.clone();
+            sorted.sort_by(f64::total_cmp);
+            let median = if n % 2 == 1 { sorted[n / 2] } else { 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]) };
+            let expected = [sorted[0], median, sorted[n - 1]];
+            assert_eq!(order_statistics(&values).map(f64::to_bits), expected.map(f64::to_bits), "{values:?}");
+        }
     }
 }

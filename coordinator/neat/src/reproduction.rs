@@ -118,10 +118,10 @@ pub fn apportion(shares: &[f64], total: usize) -> Vec<usize> {
     };
     let mut counts: Vec<usize> = exact.iter().map(|e| e.floor() as usize).collect();
     let mut left = total - counts.iter().sum::<usize>().min(total);
+    // Remainders computed once: the sort compares each many times, and `floor` is a call.
+    let remainders: Vec<f64> = exact.iter().map(|e| e - e.floor()).collect();
     let mut order: Vec<usize> = (0..shares.len()).collect();
-    order.sort_unstable_by(|&a, &b| {
-        (exact[b] - exact[b].floor()).total_cmp(&(exact[a] - exact[a].floor())).then(a.cmp(&b))
-    });
+    order.sort_unstable_by(|&a, &b| remainders[b].total_cmp(&remainders[a]).then(a.cmp(&b)));
     for &i in order.iter().cycle() {
         if left == 0 {
             break;
