@@ -1,0 +1,45 @@
+//! The experiment files the project ships parse, and are the experiments their names say.
+
+use neatwalk_coordinator::experiment::Experiment;
+use std::path::PathBuf;
+
+fn shipped() -> Vec<(String, Experiment)> {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../assets/experiments");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    files
+        .iter()
+        .map(|path| {
+            let text = std::fs::read_to_string(path).unwrap();
+            let stem = path.file_stem().unwrap().to_string_lossy().into_owned();
+            let experiment = Experiment::parse(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            (stem, experiment)
+        })
+        .collect()
+}
+
+#[test]
+fn every_shipped_experiment_parses_under_its_own_name() {
+    let experiments = shipped();
+    let stems: Vec<&str> = experiments.iter().map(|(s, _)| s.as_str()).collect();
+    for expected in ["stand", "stand-robust", "walk", "walk-distance", "walk-noclock", "walk-robust", "xor"] {
+        assert!(stems.contains(&expected), "{expected}.toml is shipped (found {stems:?})");
+    }
+    for (stem, e) in &experiments {
+        assert_eq!(&e.experiment.name, stem, "{stem}.toml names itself");
+    }
+}
+
+#[test]
+fn the_clock_free_walker_sees_no_clock() {
+    let experiments = shipped();
+    let (_, noclock) = experiments.iter().find(|(s, _)| s == "walk-noclock").expect("walk-noclock.toml");
+    let (_, clocked) = experiments.iter().find(|(s, _)| s == "walk-distance").expect("walk-distance.toml");
+    // 15 body inputs and the 3 balance inputs, no clock; walk-distance has its clock's two.
+    assert_eq!(noclock.shape(), (18, 6));
+    assert_eq!(clocked.shape(), (17, 6));
+}
