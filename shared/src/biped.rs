@@ -145,6 +145,14 @@ pub struct BipedConfig {
     /// 1: the whole range. Lower values keep saturated (bang-bang) outputs, which steep
     /// sigmoids produce early in a run, from folding the robot up (docs/DECISIONS.md).
     pub output_scale: f64,
+    /// Time constant (s) of a first-order low-pass filter between the controller and the
+    /// servos: each control step a joint's setpoint moves `1 - exp(-dt / target_smoothing)`
+    /// of the way to the new target (`dt` the control period), starting from the joint's
+    /// angle at the episode's start. 0: off, the target is the setpoint. A network's
+    /// saturated outputs jump between range ends, which stiff position servos turn into
+    /// torque spikes; a setpoint that follows with a lag gives smooth joint motion, as a
+    /// real servo's bandwidth does (docs/DECISIONS.md).
+    pub target_smoothing: f64,
     /// Frequency (Hz) of the gait clock inputs `sin, cos(2 pi f t)`; 0: no clock, 15 inputs.
     /// Without a bias or a clock a feed-forward controller can only walk by reflexes: the
     /// clock gives it a rhythm to shape (docs/DECISIONS.md).
@@ -345,6 +353,7 @@ impl Default for BipedConfig {
             friction: 10.0,
             target_mapping: TargetMapping::default(),
             output_scale: 1.0,
+            target_smoothing: 0.0,
             gait_clock_hz: 0.0,
             gait_clock_reset: false,
             balance_inputs: false,
@@ -514,6 +523,12 @@ impl BipedConfig {
         )?;
         check((1..=100).contains(&e.control_every), "control_every", "in [1, 100]", e.control_every.to_string())?;
         check(e.output_scale > 0.0 && e.output_scale <= 1.0, "output_scale", "in (0, 1]", e.output_scale.to_string())?;
+        check(
+            (0.0..=10.0).contains(&e.target_smoothing),
+            "target_smoothing",
+            "in [0, 10] s",
+            e.target_smoothing.to_string(),
+        )?;
         check((0.0..3.0).contains(&e.fall_height), "fall_height", "in [0, 3)", e.fall_height.to_string())?;
         check(
             e.start_height > 0.5 && e.start_height <= 3.0,
@@ -687,6 +702,11 @@ mod tests {
             let expected = if bad.is_nan() { "finite" } else { "(0, 1]" };
             assert!(e.problem.contains(expected), "{}", e.problem);
         }
+        for bad in [-0.01, 10.5, f64::INFINITY] {
+            let e = BipedConfig { target_smoothing: bad, ..BipedConfig::default() }.validate("task").unwrap_err();
+            assert_eq!(e.key, "task.target_smoothing");
+        }
+        BipedConfig { target_smoothing: 0.05, ..BipedConfig::default() }.validate("task").unwrap();
     }
 
     #[test]

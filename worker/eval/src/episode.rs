@@ -2,7 +2,7 @@
 //! that fitness functions, metrics and replays read.
 
 use crate::conditions::{EpisodeConditions, Ground, SensorNoise};
-use crate::controller::{Controller, GaitClock, observe};
+use crate::controller::{Controller, GaitClock, TargetSmoother, observe};
 use crate::sim::{BipedSim, LinkPose};
 use neatwalk_shared::biped::MAX_INPUTS;
 use rand::{Rng, SeedableRng};
@@ -99,13 +99,17 @@ pub fn run_episode_in(
     };
     let mut inputs = [0.0; MAX_INPUTS];
     let mut clock = GaitClock::new(config);
+    let mut smoother = TargetSmoother::new(config);
     for step in 0..total_steps {
         if step % u64::from(config.control_every) == 0 {
             let n = observe(&episode, robot, clock.angle(step as f64 * t.dt), config, &mut inputs);
             if let Some(noise) = &mut noise {
                 noise.apply(&mut inputs[..config.input_layout().noisy_count()]);
             }
-            let targets = controller.targets(&inputs[..n], robot);
+            let mut targets = controller.targets(&inputs[..n], robot);
+            if let Some(smoother) = &mut smoother {
+                targets = smoother.apply(targets, || episode.joint_angles().map(f64::from));
+            }
             episode.set_targets(&targets);
         }
         if push_probability > 0.0 && rng.random_bool(push_probability) {

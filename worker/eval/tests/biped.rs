@@ -357,3 +357,24 @@ fn an_evolved_walker_walks_as_far_on_0_1_mm_ground_as_on_nanometre_flat_ground()
     assert!(rough_walked >= 40, "does not walk on 0.1 mm: {rough_walked} of 100 walked");
     assert!(rough >= 0.95 * flat, "0.1 mm: {rough} m against {flat} m flat");
 }
+
+#[test]
+fn smoothed_targets_turn_a_flailing_controller_into_smooth_joint_motion() {
+    // Random targets across each joint's whole range, redrawn every 0.2 s: without the
+    // filter every jump hits the stiff servos at once; with a 0.1 s lag the legs follow
+    // slowly, so the largest change of a leg's angle in one step is a few times smaller.
+    let base = BipedConfig { fall_height: 0.0, ..BipedConfig::default() };
+    let flail = |config: BipedConfig| {
+        let t = run_episode(&sim(config), &mut RandomController::new(3, 24), 1, EpisodeOptions::default());
+        let fastest = t
+            .records
+            .windows(2)
+            .flat_map(|w| (0..2).map(move |k| (w[1].leg_angle[k] - w[0].leg_angle[k]).abs()))
+            .fold(0.0f64, f64::max);
+        (t.records.len(), fastest)
+    };
+    let (steps, sharp) = flail(base.clone());
+    let (smoothed_steps, smooth) = flail(BipedConfig { target_smoothing: 0.1, ..base });
+    assert_eq!((steps, smoothed_steps), (960, 960), "both run the whole 8 s");
+    assert!(smooth < sharp / 2.0, "fastest leg swing per step: {smooth} smoothed against {sharp}");
+}
