@@ -123,8 +123,10 @@ pub struct BipedConfig {
     /// `num_internal_pgs_iterations`). At 120 Hz with one substep, one pass leaves the
     /// multibody marginal: holding its pose it falls after 12 s on the flat box and after
     /// about 1 s on any other ground shape (height field, mesh, hull). Two passes stand
-    /// 20 s on flat and uneven ground at the same cost (docs/RESULTS.md). The experiments
-    /// that reproduce earlier results keep 1.
+    /// 20 s on flat and uneven ground at the same cost (docs/RESULTS.md), yet their contact
+    /// solve never settles: a held pose rocks by ~0.01 rad. Eight bring it to rest for ~5 %
+    /// more time. The experiments that reproduce earlier results keep 1; the default stays
+    /// 2 because the robust experiments' published results came from it.
     pub solver_pgs_iterations: usize,
     /// The network runs every this many physics steps (1: every step, as the reference).
     pub control_every: u32,

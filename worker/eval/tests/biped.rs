@@ -378,3 +378,24 @@ fn smoothed_targets_turn_a_flailing_controller_into_smooth_joint_motion() {
     assert_eq!((steps, smoothed_steps), (960, 960), "both run the whole 8 s");
     assert!(smooth < sharp / 2.0, "fastest leg swing per step: {smooth} smoothed against {sharp}");
 }
+
+#[test]
+fn eight_solver_passes_bring_a_held_pose_to_rest_where_two_leave_it_rocking() {
+    // The robot holding its standing pose on the +-1 nm height field the walkers train
+    // on. With two velocity-solver passes the contact solve never settles: the torso
+    // rocks by about 0.01 rad for the whole episode (docs/RESULTS.md, "A held pose that
+    // rocks"); with eight it comes to rest, as a held pose on flat ground must.
+    let rocking = |passes: usize| {
+        let mut config = BipedConfig { start_height: 1.07, solver_pgs_iterations: passes, ..BipedConfig::default() };
+        config.perturbation.ground_roughness = 1e-9;
+        let options = EpisodeOptions { frame_every: Some(1), ..EpisodeOptions::default() };
+        let t = run_episode(&sim(config), &mut HoldController([0.0; 6]), 7, options);
+        assert!(!t.fell && t.frames.len() > 480, "{passes} passes: the held pose fell");
+        let last = &t.frames[t.frames.len() - 480..];
+        let (lo, hi) = last.iter().fold((f32::MAX, f32::MIN), |(lo, hi), f| (lo.min(f[0].pitch), hi.max(f[0].pitch)));
+        hi - lo
+    };
+    let (two, eight) = (rocking(2), rocking(8));
+    assert!(two > 1e-3, "two passes: torso pitch range {two} rad over the last 4 s");
+    assert!(eight < 1e-5, "eight passes: torso pitch range {eight} rad over the last 4 s");
+}
