@@ -115,26 +115,23 @@ impl GaitClock {
 pub struct TargetSmoother {
     /// The share of the old setpoint kept each control step: `exp(-dt / target_smoothing)`.
     keep: f64,
-    /// `None` until the first control step, which starts from the joints' angles.
-    setpoints: Option<[f64; OUTPUTS]>,
+    setpoints: [f64; OUTPUTS],
 }
 
 impl TargetSmoother {
-    /// The smoother of an episode under `config`; `None` when `target_smoothing` is 0.
-    pub fn new(config: &BipedConfig) -> Option<TargetSmoother> {
+    /// The smoother of an episode under `config`, its setpoints at the joint angles the
+    /// episode starts from; `None` when `target_smoothing` is 0.
+    pub fn new(config: &BipedConfig, start: [f64; OUTPUTS]) -> Option<TargetSmoother> {
         (config.target_smoothing > 0.0).then(|| {
             let dt = f64::from(config.control_every) / config.physics_hz;
-            TargetSmoother { keep: (-dt / config.target_smoothing).exp(), setpoints: None }
+            TargetSmoother { keep: (-dt / config.target_smoothing).exp(), setpoints: start }
         })
     }
 
-    /// The setpoints after one control step towards `targets`; `start` gives the joint
-    /// angles the setpoints start from, read once, at the first step.
-    pub fn apply(&mut self, targets: [f64; OUTPUTS], start: impl FnOnce() -> [f64; OUTPUTS]) -> [f64; OUTPUTS] {
-        let previous = *self.setpoints.get_or_insert_with(start);
-        let next = std::array::from_fn(|i| self.keep * previous[i] + (1.0 - self.keep) * targets[i]);
-        self.setpoints = Some(next);
-        next
+    /// The setpoints after one control step towards `targets`.
+    pub fn apply(&mut self, targets: [f64; OUTPUTS]) -> [f64; OUTPUTS] {
+        self.setpoints = std::array::from_fn(|i| self.keep * self.setpoints[i] + (1.0 - self.keep) * targets[i]);
+        self.setpoints
     }
 }
 
@@ -283,21 +280,20 @@ mod tests {
 
     #[test]
     fn the_smoother_starts_at_the_joints_and_closes_on_a_step_at_its_time_constant() {
-        assert!(TargetSmoother::new(&BipedConfig::default()).is_none(), "off by default");
-        let config = BipedConfig { target_smoothing: 0.1, ..BipedConfig::default() };
-        let mut smoother = TargetSmoother::new(&config).unwrap();
         let start = [0.1, -0.2, 0.0, 0.3, -0.1, 0.05];
+        assert!(TargetSmoother::new(&BipedConfig::default(), start).is_none(), "off by default");
+        let config = BipedConfig { target_smoothing: 0.1, ..BipedConfig::default() };
+        let mut smoother = TargetSmoother::new(&config, start).unwrap();
         let step = [0.5; OUTPUTS];
-        let first = smoother.apply(step, || start);
+        let first = smoother.apply(step);
         let keep = (-1.0 / (config.physics_hz * 0.1)).exp();
         for i in 0..OUTPUTS {
             assert!((first[i] - (keep * start[i] + (1.0 - keep) * step[i])).abs() < 1e-15);
         }
-        // After one time constant (12 steps at 120 Hz) 1 - 1/e of the step is covered;
-        // the start is read once only.
+        // After one time constant (12 steps at 120 Hz) 1 - 1/e of the step is covered.
         let mut now = first;
         for _ in 1..12 {
-            now = smoother.apply(step, || panic!("the start is read once"));
+            now = smoother.apply(step);
         }
         for i in 0..OUTPUTS {
             let covered = (now[i] - start[i]) / (step[i] - start[i]);

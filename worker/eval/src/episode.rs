@@ -99,7 +99,7 @@ pub fn run_episode_in(
     };
     let mut inputs = [0.0; MAX_INPUTS];
     let mut clock = GaitClock::new(config);
-    let mut smoother = TargetSmoother::new(config);
+    let mut smoother = TargetSmoother::new(config, episode.joint_angles().map(f64::from));
     for step in 0..total_steps {
         if step % u64::from(config.control_every) == 0 {
             let n = observe(&episode, robot, clock.angle(step as f64 * t.dt), config, &mut inputs);
@@ -108,7 +108,7 @@ pub fn run_episode_in(
             }
             let mut targets = controller.targets(&inputs[..n], robot);
             if let Some(smoother) = &mut smoother {
-                targets = smoother.apply(targets, || episode.joint_angles().map(f64::from));
+                targets = smoother.apply(targets);
             }
             episode.set_targets(&targets);
         }
