@@ -3,7 +3,7 @@
 
 use neatwalk_coordinator::local::{evaluate_episodes, evaluate_generation};
 use neatwalk_eval::xor::Xor;
-use neatwalk_neat::config::{FitnessDirection, ReproductionScheme};
+use neatwalk_neat::config::{FitnessDirection, OffspringRounding, ReproductionScheme};
 use neatwalk_neat::distance::distance;
 use neatwalk_neat::{EngineError, NeatConfig, Population, Preset, TellError};
 use neatwalk_shared::{Activation, Genome, Network, NetworkKind, seed::splitmix64};
@@ -66,6 +66,13 @@ proptest! {
         let mut config = busy_config(preset);
         // Half the cases also breed a stalled population from its two best champions.
         config.population_stagnation_generations = if seed % 2 == 0 { 2 } else { 0 };
+        // A third of them round the species' shares as Stanley's code does, most with
+        // species of one or two (threshold 0.5), where the rounding decides who breeds.
+        if seed % 3 == 0 {
+            config.offspring_rounding = OffspringRounding::Carried;
+            config.compatibility_threshold = 0.5;
+        }
+        let size = config.population_size;
         let mut p = Population::new(config, 3, 2, seed);
         let mut best = f64::NEG_INFINITY;
         for _ in 0..12 {
@@ -73,6 +80,9 @@ proptest! {
             let s = p.advance().unwrap();
             prop_assert!(s.max_fitness >= best, "{} then {}", best, s.max_fitness);
             best = s.max_fitness;
+            if !reference {
+                prop_assert_eq!(p.members().len(), size);
+            }
         }
     }
 

@@ -82,6 +82,22 @@ pub enum ReproductionScheme {
     Canonical,
 }
 
+/// How the canonical scheme turns each species' exact share of the next generation into
+/// whole children.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OffspringRounding {
+    /// Every share floored, the children left over to the largest fractions (ties: the
+    /// older species).
+    #[default]
+    LargestRemainder,
+    /// Stanley's code: species in order, each floored with the fraction carried into the
+    /// next, so a run of species with shares under one gets one child every so many
+    /// species instead of none; the child or two lost to rounding go to the species with
+    /// the largest share.
+    Carried,
+}
+
 /// Every NEAT parameter. See the README's experiment reference for the presets' values.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -214,6 +230,10 @@ pub struct NeatConfig {
     /// Canonical scheme: a species needs at least this many members for its champions
     /// to be copied (the paper: more than five).
     pub elitism_min_species_size: usize,
+    /// Canonical scheme: how species' shares become whole children. (Absent from states
+    /// saved before it existed: `largest_remainder`.)
+    #[serde(default)]
+    pub offspring_rounding: OffspringRounding,
     /// Canonical scheme: fraction of each species (best first) allowed to be parents.
     pub survival_threshold: f64,
     /// Canonical scheme: fraction of offspring made by mutation alone.
@@ -306,6 +326,7 @@ impl NeatConfig {
                 keep_champion: true,
                 elitism: 1,
                 elitism_min_species_size: 6,
+                offspring_rounding: OffspringRounding::LargestRemainder,
                 survival_threshold: 0.2,
                 mutation_only_prob: 0.25,
                 interspecies_mating_prob: 0.0,
@@ -363,6 +384,7 @@ impl NeatConfig {
                 keep_champion: true,
                 elitism: 1,
                 elitism_min_species_size: 6,
+                offspring_rounding: OffspringRounding::LargestRemainder,
                 survival_threshold: 0.2,
                 mutation_only_prob: 0.25,
                 interspecies_mating_prob: 0.001,
@@ -572,5 +594,17 @@ mod tests {
         assert_eq!(e.key, "neat.min_offspring");
         let e = parse("preset = \"reference\"\nhidden_activation = \"swish\"").unwrap_err();
         assert_eq!(e.key, "neat.hidden_activation");
+        let e = parse("preset = \"canonical\"\noffspring_rounding = \"stochastic\"").unwrap_err();
+        assert_eq!(e.key, "neat.offspring_rounding");
+    }
+
+    #[test]
+    fn offspring_rounding_parses_and_a_state_saved_before_it_reads_as_the_largest_remainder() {
+        let c = parse("preset = \"canonical\"\noffspring_rounding = \"carried\"").unwrap();
+        assert_eq!(c.offspring_rounding, OffspringRounding::Carried);
+        let mut saved = toml::Table::try_from(NeatConfig::preset(Preset::Canonical)).unwrap();
+        assert!(saved.remove("offspring_rounding").is_some());
+        let old: NeatConfig = toml::Value::Table(saved).try_into().unwrap();
+        assert_eq!(old.offspring_rounding, OffspringRounding::LargestRemainder);
     }
 }

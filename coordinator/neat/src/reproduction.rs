@@ -5,7 +5,7 @@
 //! the genomes of the next generation in a deterministic order. Ties are always broken by
 //! member order, never by hash-map order or address.
 
-use super::config::NeatConfig;
+use super::config::{NeatConfig, OffspringRounding};
 use super::crossover::crossover;
 use super::mutation::Mutator;
 use super::species::Species;
@@ -104,18 +104,65 @@ pub fn reference(
     next
 }
 
+/// Each species' exact share of `total` (an equal split when every share is zero).
+fn exact_shares(shares: &[f64], total: usize) -> Vec<f64> {
+    let sum: f64 = shares.iter().sum();
+    if sum > 0.0 && sum.is_finite() {
+        shares.iter().map(|s| s / sum * total as f64).collect()
+    } else {
+        vec![total as f64 / shares.len() as f64; shares.len()]
+    }
+}
+
+/// Splits `total` offspring among species in proportion to `shares` by `rounding`. The
+/// result sums to `total` exactly.
+pub fn apportion_by(rounding: OffspringRounding, shares: &[f64], total: usize) -> Vec<usize> {
+    match rounding {
+        OffspringRounding::LargestRemainder => apportion(shares, total),
+        OffspringRounding::Carried => apportion_carried(shares, total),
+    }
+}
+
+/// Stanley's rounding: in species order, each share floored and its fraction carried
+/// into the next species' (a whole carried child goes to the species where the carry
+/// reaches one); what rounding leaves over goes to the species with the largest share
+/// (ties: the older). Shares under one then give a child to every so many species, where
+/// the largest remainder gives them to the few whose fractions are largest.
+pub fn apportion_carried(shares: &[f64], total: usize) -> Vec<usize> {
+    if shares.is_empty() {
+        return Vec::new();
+    }
+    let exact = exact_shares(shares, total);
+    let mut carry = 0.0;
+    let mut counts: Vec<usize> = exact
+        .iter()
+        .map(|&e| {
+            let whole = e.floor();
+            carry += e - whole;
+            let carried = carry.floor();
+            carry -= carried;
+            (whole + carried) as usize
+        })
+        .collect();
+    let largest = (0..exact.len()).reduce(|best, i| if exact[i] > exact[best] { i } else { best }).expect("non-empty");
+    let given: usize = counts.iter().sum();
+    if given < total {
+        counts[largest] += total - given;
+    } else {
+        // Only a sum of shares rounded above `total` gets here; take the excess from the
+        // largest (which holds at least its floor, so at least the excess).
+        counts[largest] -= given - total;
+    }
+    counts
+}
+
 /// Splits `total` offspring among species in proportion to `shares` (largest remainder;
 /// equal split when every share is zero). The result sums to `total` exactly.
 pub fn apportion(shares: &[f64], total: usize) -> Vec<usize> {
     if shares.is_empty() {
         return Vec::new();
     }
-    let sum: f64 = shares.iter().sum();
-    let exact: Vec<f64> = if sum > 0.0 && sum.is_finite() {
-        shares.iter().map(|s| s / sum * total as f64).collect()
-    } else {
-        vec![total as f64 / shares.len() as f64; shares.len()]
-    };
+    let exact = exact_shares(shares, total);
     let mut counts: Vec<usize> = exact.iter().map(|e| e.floor() as usize).collect();
     let mut left = total - counts.iter().sum::<usize>().min(total);
     // Remainders computed once: the sort compares each many times, and `floor` is a call.
@@ -168,7 +215,7 @@ pub fn canonical(
             if config.fitness_sharing { sum / s.members.len() as f64 } else { sum }
         })
         .collect();
-    let quotas = apportion(&shares, config.population_size);
+    let quotas = apportion_by(config.offspring_rounding, &shares, config.population_size);
     // Members best first; a species' parents are the best `survival_threshold` of them.
     let rankings: Vec<Vec<usize>> = alive.iter().map(|s| ranked(s, scores)).collect();
     let pools: Vec<&[usize]> = rankings
@@ -308,5 +355,26 @@ mod tests {
         assert_eq!(apportion(&[3.0, 1.0], 8), vec![6, 2]);
         assert_eq!(apportion(&[1.0], 7), vec![7]);
         assert!(apportion(&[], 7).is_empty());
+    }
+
+    #[test]
+    fn carried_rounding_spreads_small_shares_along_the_species() {
+        // Ten species of share 0.3: the largest remainder gives the three children to the
+        // first three (ties: the older); the carry gives one to every third or fourth.
+        let small = [1.0; 10];
+        assert_eq!(apportion(&small, 3), vec![1, 1, 1, 0, 0, 0, 0, 0, 0, 0]);
+        let carried = apportion_carried(&small, 3);
+        assert_eq!(carried.iter().sum::<usize>(), 3);
+        let with_child: Vec<usize> = (0..10).filter(|&i| carried[i] == 1).collect();
+        assert!(with_child.windows(2).all(|w| w[1] - w[0] >= 3), "{carried:?}");
+        // Whole shares are kept whole; the leftover goes to the largest share.
+        assert_eq!(apportion_carried(&[3.0, 1.0], 8), vec![6, 2]);
+        let thirds = apportion_carried(&[1.0, 1.0, 1.0], 10);
+        assert_eq!(thirds.iter().sum::<usize>(), 10);
+        assert!(thirds.iter().all(|&n| n == 3 || n == 4), "{thirds:?}");
+        assert_eq!(apportion_carried(&[1.0, 2.0, 1.0], 10).iter().sum::<usize>(), 10);
+        assert_eq!(apportion_carried(&[0.0, 0.0], 5).iter().sum::<usize>(), 5);
+        assert_eq!(apportion_carried(&[1.0], 7), vec![7]);
+        assert!(apportion_carried(&[], 7).is_empty());
     }
 }
