@@ -66,9 +66,10 @@ proptest! {
         let mut config = busy_config(preset);
         // Half the cases also breed a stalled population from its two best champions.
         config.population_stagnation_generations = if seed % 2 == 0 { 2 } else { 0 };
-        // A third of them round the species' shares as Stanley's code does, most with
-        // species of one or two (threshold 0.5), where the rounding decides who breeds.
-        if seed % 3 == 0 {
+        // A third of the canonical ones round the species' shares as Stanley's code does,
+        // most with species of one or two (threshold 0.5), where the rounding decides who
+        // breeds.
+        if !reference && seed % 3 == 0 {
             config.offspring_rounding = OffspringRounding::Carried;
             config.compatibility_threshold = 0.5;
         }

@@ -145,14 +145,11 @@ pub fn apportion_carried(shares: &[f64], total: usize) -> Vec<usize> {
         })
         .collect();
     let largest = (0..exact.len()).reduce(|best, i| if exact[i] > exact[best] { i } else { best }).expect("non-empty");
+    // Floors and whole carries never add up past `total`; the fraction still carried at
+    // the end (and any rounding error of the sum) is what is short.
     let given: usize = counts.iter().sum();
-    if given < total {
-        counts[largest] += total - given;
-    } else {
-        // Only a sum of shares rounded above `total` gets here; take the excess from the
-        // largest (which holds at least its floor, so at least the excess).
-        counts[largest] -= given - total;
-    }
+    debug_assert!(given <= total, "{given} children of {total}");
+    counts[largest] += total.saturating_sub(given);
     counts
 }
 
