@@ -93,8 +93,8 @@ pub enum OffspringRounding {
     LargestRemainder,
     /// Stanley's code: species in order, each floored with the fraction carried into the
     /// next, so a run of species with shares under one gets one child every so many
-    /// species instead of none; the child or two lost to rounding go to the species with
-    /// the largest share.
+    /// species instead of none; a child the floating-point carry falls short of goes to
+    /// the species with the largest share.
     Carried,
 }
 

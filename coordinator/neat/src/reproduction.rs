@@ -364,8 +364,10 @@ mod tests {
         assert_eq!(carried.iter().sum::<usize>(), 3);
         let with_child: Vec<usize> = (0..10).filter(|&i| carried[i] == 1).collect();
         assert!(with_child.windows(2).all(|w| w[1] - w[0] >= 3), "{carried:?}");
-        // Whole shares are kept whole; the leftover goes to the largest share.
+        // Whole shares are kept whole.
         assert_eq!(apportion_carried(&[3.0, 1.0], 8), vec![6, 2]);
+        // Thirds: the last third's carry reaches one, or falls short of it by a rounding
+        // and the child goes to the largest share; either way ten children, 3 or 4 each.
         let thirds = apportion_carried(&[1.0, 1.0, 1.0], 10);
         assert_eq!(thirds.iter().sum::<usize>(), 10);
         assert!(thirds.iter().all(|&n| n == 3 || n == 4), "{thirds:?}");
