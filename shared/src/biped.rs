@@ -271,10 +271,11 @@ pub struct WalkConfig {
 
 /// Our walking objective, without the reference's exploits:
 /// `distance_upright + step_bonus*min(steps_r, steps_l) - pitch_penalty*mean|pitch| +
-/// survival_weight*survived/total` (with `survival_speed`, `survived` counts only the
-/// seconds spent moving forward at that speed), where `distance_upright` is the forward
-/// distance at the last step the robot was upright (so diving forward earns nothing) and
-/// steps are foot touchdowns ahead of the other foot.
+/// survival_weight*survived/total` (with `survival_speed` or `survival_steps`, `survived`
+/// counts only the seconds spent moving forward at that speed, with that many steps),
+/// where `distance_upright` is the forward distance at the last step the robot was
+/// upright (so diving forward earns nothing) and steps are foot touchdowns ahead of the
+/// other foot.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WalkDistanceConfig {
@@ -293,6 +294,11 @@ pub struct WalkDistanceConfig {
     /// forward count as survived. Without it a robot that stands in a split earns the
     /// survival term by standing, and under pushes standing is safer than walking.
     pub survival_speed: f64,
+    /// Survival that must be earned by stepping (0: off): only the whole seconds holding
+    /// at least this many alternating steps (as the step bonus counts them) count as
+    /// survived; with `survival_speed`, both must hold. Without it a split stance that
+    /// shuffles forward earns the survival term that the speed gate pays.
+    pub survival_steps: u32,
     /// Distance counted per alternating step (m; 0: no cap). Without it NEAT's first
     /// "walkers" hop or slide on both feet: the cap makes steps the only way forward.
     pub stride_cap: f64,
@@ -408,6 +414,7 @@ impl Default for WalkDistanceConfig {
             pitch_penalty: 1.0,
             survival_weight: 1.0,
             survival_speed: 0.0,
+            survival_steps: 0,
             stride_cap: 0.5,
         }
     }
@@ -567,6 +574,12 @@ impl BipedConfig {
             "walk_distance.survival_speed",
             "in [0, 10] m/s",
             e.walk_distance.survival_speed.to_string(),
+        )?;
+        check(
+            e.walk_distance.survival_steps <= 20,
+            "walk_distance.survival_steps",
+            "in [0, 20] steps per second",
+            e.walk_distance.survival_steps.to_string(),
         )?;
         check(e.walk.switch_window >= 1, "walk.switch_window", "at least 1", e.walk.switch_window.to_string())?;
         let p = &e.perturbation;

@@ -122,19 +122,29 @@ pub fn steps_per_leg(t: &Trajectory) -> [u32; 2] {
 /// [`steps_per_leg`] over a stretch of records (which starts on both feet).
 fn steps_in(records: &[StepRecord]) -> [u32; 2] {
     let mut steps = [0u32; 2];
+    for (_, leg) in alternating_steps(records) {
+        steps[leg] += 1;
+    }
+    steps
+}
+
+/// The alternating steps of a stretch of records (which starts on both feet), in order:
+/// the record at which each counted touchdown happened, and the leg (0 right, 1 left).
+fn alternating_steps(records: &[StepRecord]) -> impl Iterator<Item = (usize, usize)> + '_ {
     // The robot starts on both feet: the first landing is not a step.
     let mut was = [true, true];
     let mut last: Option<usize> = None;
-    for r in records {
+    records.iter().enumerate().flat_map(move |(i, r)| {
+        let mut taken = [None, None];
         for leg in 0..2 {
             if r.contact[leg] && !was[leg] && r.foot_x[leg] > r.foot_x[1 - leg] && last != Some(leg) {
-                steps[leg] += 1;
+                taken[leg] = Some((i, leg));
                 last = Some(leg);
             }
             was[leg] = r.contact[leg];
         }
-    }
-    steps
+        taken.into_iter().flatten()
+    })
 }
 
 /// Forward distance of the torso at the last step the robot was upright.
@@ -159,8 +169,8 @@ pub fn walk_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
     let distance =
         if c.stride_cap > 0.0 { distance.min(c.stride_cap * f64::from(steps[0] + steps[1] + 1)) } else { distance };
     let mean_pitch = t.records.iter().map(|r| r.pitch.abs()).sum::<f64>() / t.records.len() as f64;
-    let survival = if c.survival_speed > 0.0 {
-        moving_seconds(t, c.survival_speed) / (t.total_steps.max(1) as f64 * t.dt)
+    let survival = if c.survival_speed > 0.0 || c.survival_steps > 0 {
+        moving_seconds(t, c.survival_speed, c.survival_steps) / (t.total_steps.max(1) as f64 * t.dt)
     } else {
         t.records.len() as f64 / t.total_steps.max(1) as f64
     };
@@ -169,15 +179,20 @@ pub fn walk_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
 }
 
 /// The whole seconds of an episode (from its start, each complete) in which the torso
-/// went at least `speed` m forward: the survival a walking objective counts when
-/// standing must not pay.
-pub fn moving_seconds(t: &Trajectory, speed: f64) -> f64 {
+/// went at least `speed` m forward and at least `steps` alternating steps (as
+/// [`steps_per_leg`] counts them) were taken: the survival a walking objective counts
+/// when standing, or shuffling one foot, must not pay.
+pub fn moving_seconds(t: &Trajectory, speed: f64, steps: u32) -> f64 {
     let per_second = (1.0 / t.dt).round().max(1.0) as usize;
+    let mut taken = vec![0u32; t.records.len() / per_second + 1];
+    for (i, _) in alternating_steps(&t.records) {
+        taken[i / per_second] += 1;
+    }
     let mut from = t.start_x;
     let mut seconds = 0.0;
-    for second in t.records.chunks_exact(per_second) {
+    for (second, &stepped) in t.records.chunks_exact(per_second).zip(&taken) {
         let to = second[per_second - 1].torso_x;
-        if to - from >= speed {
+        if to - from >= speed && stepped >= steps {
             seconds += per_second as f64 * t.dt;
         }
         from = to;
@@ -365,17 +380,45 @@ mod tests {
         let still = trajectory(960, 960, standing);
         // Standing the whole 8 s earns the survival term, unless it must be earned moving.
         assert!((walk_distance(&still, &c) - walk_distance(&still, &gated) - 6.0).abs() < 1e-9);
-        assert_eq!(moving_seconds(&still, 0.2), 0.0);
+        assert_eq!(moving_seconds(&still, 0.2, 0), 0.0);
         // Walking at 0.5 m/s: every second counts, and the two objectives agree.
         let gait = walking(0.5, 1.0);
-        assert!((moving_seconds(&gait, 0.2) - 8.0).abs() < 1e-9);
+        assert!((moving_seconds(&gait, 0.2, 0) - 8.0).abs() < 1e-9);
         assert_eq!(walk_distance(&gait, &c).to_bits(), walk_distance(&gait, &gated).to_bits());
         // Walking 3 s, then standing: 3 of 8 seconds.
         let stop = trajectory(960, 960, |i| StepRecord { torso_x: (i.min(360) as f64) * 0.5 / 120.0, ..standing(i) });
-        assert!((moving_seconds(&stop, 0.2) - 3.0).abs() < 1e-9, "{}", moving_seconds(&stop, 0.2));
+        assert!((moving_seconds(&stop, 0.2, 0) - 3.0).abs() < 1e-9, "{}", moving_seconds(&stop, 0.2, 0));
         // A fall after 2.5 s of walking: the unfinished third second does not count.
         let fell = trajectory(300, 960, |i| StepRecord { torso_x: i as f64 * 0.5 / 120.0, ..standing(i) });
-        assert!((moving_seconds(&fell, 0.2) - 2.0).abs() < 1e-9);
+        assert!((moving_seconds(&fell, 0.2, 0) - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn with_survival_steps_a_shuffle_earns_no_survival() {
+        let c = WalkDistanceConfig { survival_weight: 6.0, survival_speed: 0.2, ..WalkDistanceConfig::default() };
+        let stepped = WalkDistanceConfig { survival_steps: 1, ..c.clone() };
+        // The right foot lands ahead once a second while the left one slides behind, at
+        // 0.24 m/s: the speed gate pays every second, the step gate only the first one,
+        // which holds the shuffle's only counted step.
+        let shuffle = trajectory(960, 960, |i| StepRecord {
+            torso_x: i as f64 * 0.002,
+            torso_z: 1.05,
+            contact: [i % 120 >= 30, true],
+            foot_x: [i as f64 * 0.002 + 0.1, i as f64 * 0.002 - 0.1],
+            ..StepRecord::default()
+        });
+        assert!((moving_seconds(&shuffle, 0.2, 0) - 8.0).abs() < 1e-9);
+        assert!((moving_seconds(&shuffle, 0.2, 1) - 1.0).abs() < 1e-9);
+        assert!((walk_distance(&shuffle, &c) - walk_distance(&shuffle, &stepped) - 6.0 * 7.0 / 8.0).abs() < 1e-9);
+        // A 1 Hz alternating gait steps twice a second (each foot lands once): every
+        // second holds two steps, none three.
+        let gait = walking(0.5, 1.0);
+        assert!((moving_seconds(&gait, 0.2, 1) - 8.0).abs() < 1e-9);
+        assert!((moving_seconds(&gait, 0.0, 2) - 8.0).abs() < 1e-9);
+        assert_eq!(moving_seconds(&gait, 0.0, 3), 0.0);
+        assert_eq!(walk_distance(&gait, &c).to_bits(), walk_distance(&gait, &stepped).to_bits());
+        // Steps alone, with no speed asked: the gate still refuses standing.
+        assert_eq!(moving_seconds(&trajectory(960, 960, standing), 0.0, 1), 0.0);
     }
 
     #[test]
