@@ -34,6 +34,23 @@ fn busy_config(preset: Preset) -> NeatConfig {
     c
 }
 
+/// Genomes of both kinds (feed-forward first) and of growing sizes: every `step`-th member
+/// of six generations of a busy 3-input, 2-output run.
+fn bred_genomes(preset: Preset, seed: u64, step: usize) -> Vec<Genome> {
+    let mut genomes = Vec::new();
+    for network in [NetworkKind::FeedForward, NetworkKind::Recurrent] {
+        let mut config = busy_config(preset);
+        config.network = network;
+        let mut p = Population::new(config, 3, 2, seed);
+        for _ in 0..6 {
+            tell_all(&mut p, noisy(seed));
+            p.advance().unwrap();
+            genomes.extend(p.members().iter().step_by(step).map(|m| m.genome.clone()));
+        }
+    }
+    genomes
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 24, .. ProptestConfig::default() })]
 
@@ -174,17 +191,7 @@ proptest! {
         // one network's buffers (what workers and local runs do), in an order that
         // shrinks and grows the buffers and switches the kind.
         let preset = if reference { Preset::Reference } else { Preset::Canonical };
-        let mut genomes = Vec::new();
-        for network in [NetworkKind::FeedForward, NetworkKind::Recurrent] {
-            let mut config = busy_config(preset);
-            config.network = network;
-            let mut p = Population::new(config, 3, 2, seed);
-            for _ in 0..6 {
-                tell_all(&mut p, noisy(seed));
-                p.advance().unwrap();
-                genomes.extend(p.members().iter().step_by(7).map(|m| m.genome.clone()));
-            }
-        }
+        let mut genomes = bred_genomes(preset, seed, 7);
         genomes.sort_by_key(|g| splitmix64(seed ^ g.connections.len() as u64 ^ g.nodes.len() as u64));
         // `trusted` compiles the same genomes without their check, as the local runs do.
         let (mut reused, mut trusted) = (Network::default(), Network::default());
@@ -213,6 +220,26 @@ proptest! {
                 c.weight = f64::NAN;
                 prop_assert_eq!(reused.recompile(&broken).unwrap_err(), Network::compile(&broken).unwrap_err());
                 prop_assert_eq!(reused.num_outputs(), 0);
+            }
+        }
+    }
+
+    #[test]
+    fn static_cases_at_once_are_the_cases_in_turn(seed in any::<u64>(), reference in any::<bool>()) {
+        // What XOR's evaluation asks of every genome, on engine genomes of both kinds,
+        // reusing one network's buffers (the case values shrink and grow too).
+        let preset = if reference { Preset::Reference } else { Preset::Canonical };
+        let cases: [[f64; 4]; 3] = [[0.0, 0.0, 1.0, 1.0], [0.0, 1.0, 0.0, 1.0], [1.0, -0.5, 3.0, 1e3]];
+        let mut together = Network::default();
+        for g in bred_genomes(preset, seed, 5) {
+            together.recompile(&g).unwrap();
+            let mut outputs = [[f64::NAN; 4]; 2];
+            together.activate_static_cases(&cases, &mut outputs);
+            let mut in_turn = Network::compile(&g).unwrap();
+            for c in 0..4 {
+                let mut out = [0.0; 2];
+                in_turn.activate_static(&[cases[0][c], cases[1][c], cases[2][c]], &mut out);
+                prop_assert_eq!([outputs[0][c].to_bits(), outputs[1][c].to_bits()], out.map(f64::to_bits));
             }
         }
     }

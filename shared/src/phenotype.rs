@@ -53,6 +53,9 @@ pub struct Network {
     /// Recurrent only: this activation's node values, copied into `values` once all are
     /// computed.
     next: Vec<f64>,
+    /// [`Network::activate_static_cases`]'s values, slot by slot, each slot's cases
+    /// side by side; kept so that it does not allocate.
+    case_values: Vec<f64>,
     /// Compilation's working memory, kept so that [`Network::recompile`] does not allocate.
     scratch: CompileScratch,
 }
@@ -247,6 +250,55 @@ impl Network {
         }
         for (out, &slot) in outputs.iter_mut().zip(&self.output_slots) {
             *out = self.values[slot as usize];
+        }
+    }
+
+    /// [`Network::activate_static`] on `N` inputs at once: `inputs[i][c]` is input `i` of
+    /// case `c`, `outputs[o][c]` receives output `o` of case `c`, the same bits as `N`
+    /// calls in turn. A feed-forward network computes each node for all cases before the
+    /// next node: the cases' exponentials, independent, overlap, where one case's chain
+    /// of them waits on each in turn (on XOR the exponential's latency, not its
+    /// instructions, was a sixth of a run's time). A recurrent network takes the cases in
+    /// turn.
+    pub fn activate_static_cases<const N: usize>(&mut self, inputs: &[[f64; N]], outputs: &mut [[f64; N]]) {
+        assert_eq!(inputs.len(), self.num_inputs, "network input count");
+        assert_eq!(outputs.len(), self.output_slots.len(), "network output count");
+        if self.kind == NetworkKind::Recurrent {
+            let (mut case_in, mut case_out) = (vec![0.0; inputs.len()], vec![0.0; outputs.len()]);
+            for c in 0..N {
+                for (x, input) in case_in.iter_mut().zip(inputs) {
+                    *x = input[c];
+                }
+                self.activate_static(&case_in, &mut case_out);
+                for (output, y) in outputs.iter_mut().zip(&case_out) {
+                    output[c] = *y;
+                }
+            }
+            return;
+        }
+        let values = &mut self.case_values;
+        values.clear();
+        values.resize(self.values.len() * N, 0.0);
+        for (slot, input) in inputs.iter().enumerate() {
+            values[slot * N..(slot + 1) * N].copy_from_slice(input);
+        }
+        for node in &self.nodes {
+            let start = node.first_edge as usize;
+            let end = start + node.edge_count as usize;
+            let mut sums = [node.bias; N];
+            for (&s, &w) in self.sources[start..end].iter().zip(&self.weights[start..end]) {
+                let from = &values[s as usize * N..(s as usize + 1) * N];
+                for (sum, v) in sums.iter_mut().zip(from) {
+                    *sum += w * v;
+                }
+            }
+            let slot = node.slot as usize;
+            for (value, sum) in values[slot * N..(slot + 1) * N].iter_mut().zip(sums) {
+                *value = node.activation.apply(sum);
+            }
+        }
+        for (output, &slot) in outputs.iter_mut().zip(&self.output_slots) {
+            output.copy_from_slice(&values[slot as usize * N..(slot as usize + 1) * N]);
         }
     }
 

@@ -16,8 +16,10 @@ pub struct Xor {
     pub output_activation: Activation,
 }
 
-const CASES: [([f64; 3], f64); 4] =
-    [([0.0, 0.0, 1.0], 0.0), ([0.0, 1.0, 1.0], 1.0), ([1.0, 0.0, 1.0], 1.0), ([1.0, 1.0, 1.0], 0.0)];
+/// The four cases, input by input (`INPUTS[i][c]`: input `i` of case `c`), as
+/// [`Network::activate_static_cases`] takes them.
+const INPUTS: [[f64; 4]; 3] = [[0.0, 0.0, 1.0, 1.0], [0.0, 1.0, 0.0, 1.0], [1.0; 4]];
+const TARGETS: [f64; 4] = [0.0, 1.0, 1.0, 0.0];
 
 impl Task for Xor {
     fn name(&self) -> &str {
@@ -35,11 +37,11 @@ impl Task for Xor {
     fn evaluate(&self, network: &mut Network, _seed: u64) -> Evaluation {
         let mut error = 0.0;
         let mut solved = true;
-        let mut out = [0.0];
-        for (inputs, target) in CASES {
-            network.activate_static(&inputs, &mut out);
+        let mut out = [[0.0; 4]];
+        network.activate_static_cases(&INPUTS, &mut out);
+        for (&answer, target) in out[0].iter().zip(TARGETS) {
             // A NaN is the worst answer, never a NaN fitness.
-            let o = if out[0].is_finite() { self.output_activation.to_unit(out[0]) } else { 1.0 - target };
+            let o = if answer.is_finite() { self.output_activation.to_unit(answer) } else { 1.0 - target };
             error += (o - target).abs();
             solved &= (o > 0.5) == (target > 0.5);
         }
