@@ -54,7 +54,8 @@ pub struct Network {
     /// computed.
     next: Vec<f64>,
     /// [`Network::activate_static_cases`]'s values, slot by slot, each slot's cases
-    /// side by side; kept so that it does not allocate.
+    /// side by side (recurrent: one case's inputs and outputs); kept so that it does not
+    /// allocate.
     case_values: Vec<f64>,
     /// Compilation's working memory, kept so that [`Network::recompile`] does not allocate.
     scratch: CompileScratch,
@@ -264,16 +265,22 @@ impl Network {
         assert_eq!(inputs.len(), self.num_inputs, "network input count");
         assert_eq!(outputs.len(), self.output_slots.len(), "network output count");
         if self.kind == NetworkKind::Recurrent {
-            let (mut case_in, mut case_out) = (vec![0.0; inputs.len()], vec![0.0; outputs.len()]);
+            // One case's inputs and outputs in the case buffer, taken out while the
+            // network activates, so that this path does not allocate either.
+            let mut case = std::mem::take(&mut self.case_values);
+            case.clear();
+            case.resize(inputs.len() + outputs.len(), 0.0);
+            let (case_in, case_out) = case.split_at_mut(inputs.len());
             for c in 0..N {
                 for (x, input) in case_in.iter_mut().zip(inputs) {
                     *x = input[c];
                 }
-                self.activate_static(&case_in, &mut case_out);
-                for (output, y) in outputs.iter_mut().zip(&case_out) {
+                self.activate_static(case_in, case_out);
+                for (output, y) in outputs.iter_mut().zip(case_out.iter()) {
                     output[c] = *y;
                 }
             }
+            self.case_values = case;
             return;
         }
         let values = &mut self.case_values;
