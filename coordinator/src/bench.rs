@@ -36,8 +36,11 @@ pub fn validation_task(name: &str, output_activation: Activation) -> Option<Box<
 /// The paper's settings for a task on top of a preset (DPNV: population 1,000,
 /// c3 = 3.0, delta_t = 4.0, as NEAT-BENCHMARKS.md gives them, recurrent networks, which
 /// carry the velocities the inputs lack, and from Stanley's code, which the paper's runs
-/// had: the delta coding after 20 generations without a better best, and its mating mix,
-/// 40 % of crossovers averaging matching weights and 20 % of their children unmutated).
+/// had: the delta coding after 20 generations without a better best, its mating mix,
+/// 40 % of crossovers averaging matching weights and 20 % of their children unmutated,
+/// and the weight steps of its non-Markov runs, at most 2.5 where the preset takes 4.0
+/// (goNEAT's port of that code; over seeds 1-100 half the evaluations, docs/RESULTS.md,
+/// "Smaller weight steps").
 pub fn paper_config(task: &str, preset: Preset) -> NeatConfig {
     let mut c = NeatConfig::preset(preset);
     if task == "dpnv" && preset == Preset::Canonical {
@@ -48,6 +51,7 @@ pub fn paper_config(task: &str, preset: Preset) -> NeatConfig {
         c.population_stagnation_generations = 20;
         c.crossover_average_prob = 0.4;
         c.mate_only_prob = 0.2;
+        c.weight_perturb_power = 2.5;
     }
     c
 }
