@@ -46,6 +46,24 @@ pub enum MutationScheme {
     Canonical,
 }
 
+/// How the canonical scheme's weight mutation treats a genome's genes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WeightMutation {
+    /// Every gene on its own: perturbed with `weight_perturb_prob`, else replaced by
+    /// `U(-weight_replace_range, weight_replace_range)`.
+    #[default]
+    Independent,
+    /// Stanley's code (`Genome::mutate_link_weights` with rate 1): half the calls are
+    /// severe, each gene then perturbed (70 %), replaced by `U(-weight_perturb_power,
+    /// weight_perturb_power)` (20 %) or kept (10 %); in the other half every gene is
+    /// perturbed, except that in a genome of ten or more genes the newest fifth (in
+    /// innovation order) is perturbed (50 %), replaced (20 %) or kept (30 %). A child's
+    /// weights are thus either refined as a whole or shaken up as a whole.
+    /// `weight_perturb_prob` and `weight_replace_range` are not used.
+    Stanley,
+}
+
 /// Weights of the two genes that replace a split connection of weight `w`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -149,6 +167,10 @@ pub struct NeatConfig {
     pub perturb_fraction: f64,
     /// Canonical scheme: probability that an offspring's weights are mutated.
     pub weight_mutate_prob: f64,
+    /// Canonical scheme: how the genes of a mutated genome are treated, `independent` or
+    /// `stanley`. (Absent from states saved before it existed: `independent`.)
+    #[serde(default)]
+    pub weight_mutation: WeightMutation,
     /// Canonical scheme: per gene, probability of a perturbation (else a replacement).
     pub weight_perturb_prob: f64,
     /// Canonical scheme: a perturbation adds `U(-weight_perturb_power, weight_perturb_power)`.
@@ -296,6 +318,7 @@ impl NeatConfig {
                 op_perturb_weight: 1.0,
                 perturb_fraction: 0.5,
                 weight_mutate_prob: 0.8,
+                weight_mutation: WeightMutation::Independent,
                 weight_perturb_prob: 0.9,
                 weight_perturb_power: 0.5,
                 weight_replace_range: 1.0,
@@ -354,6 +377,7 @@ impl NeatConfig {
                 op_perturb_weight: 1.0,
                 perturb_fraction: 0.5,
                 weight_mutate_prob: 0.8,
+                weight_mutation: WeightMutation::Independent,
                 weight_perturb_prob: 0.9,
                 weight_perturb_power: 4.0,
                 weight_replace_range: 2.5,
@@ -606,5 +630,17 @@ mod tests {
         assert!(saved.remove("offspring_rounding").is_some());
         let old: NeatConfig = toml::Value::Table(saved).try_into().unwrap();
         assert_eq!(old.offspring_rounding, OffspringRounding::LargestRemainder);
+    }
+
+    #[test]
+    fn weight_mutation_parses_names_its_key_and_a_state_saved_before_it_reads_as_independent() {
+        let c = parse("preset = \"canonical\"\nweight_mutation = \"stanley\"").unwrap();
+        assert_eq!(c.weight_mutation, WeightMutation::Stanley);
+        let e = parse("preset = \"canonical\"\nweight_mutation = \"gaussian\"").unwrap_err();
+        assert_eq!(e.key, "neat.weight_mutation");
+        let mut saved = toml::Table::try_from(NeatConfig::preset(Preset::Canonical)).unwrap();
+        assert!(saved.remove("weight_mutation").is_some());
+        let old: NeatConfig = toml::Value::Table(saved).try_into().unwrap();
+        assert_eq!(old.weight_mutation, WeightMutation::Independent);
     }
 }

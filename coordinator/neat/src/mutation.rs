@@ -8,7 +8,7 @@
 //! An operator that finds nothing to do (no hidden node to remove, no free pair) leaves
 //! the genome unchanged.
 
-use super::config::{MutationScheme, NeatConfig, SplitWeights};
+use super::config::{MutationScheme, NeatConfig, SplitWeights, WeightMutation};
 use neatwalk_shared::{ConnectionGene, Genome, InnovationRegistry, NetworkKind, NodeGene, NodeKind};
 use rand::Rng;
 
@@ -227,13 +227,39 @@ impl<R: Rng> Mutator<'_, R> {
     /// Canonical weight mutation: every gene perturbed (or, rarely, replaced).
     pub fn mutate_all_weights(&mut self, genome: &mut Genome) {
         let c = self.config;
-        for gene in &mut genome.connections {
-            gene.weight = if self.rng.random_bool(c.weight_perturb_prob) {
-                gene.weight + symmetric(self.rng, c.weight_perturb_power)
-            } else {
-                symmetric(self.rng, c.weight_replace_range)
+        match c.weight_mutation {
+            WeightMutation::Independent => {
+                for gene in &mut genome.connections {
+                    gene.weight = if self.rng.random_bool(c.weight_perturb_prob) {
+                        gene.weight + symmetric(self.rng, c.weight_perturb_power)
+                    } else {
+                        symmetric(self.rng, c.weight_replace_range)
+                    }
+                    .clamp(-c.weight_max, c.weight_max);
+                }
             }
-            .clamp(-c.weight_max, c.weight_max);
+            WeightMutation::Stanley => {
+                let severe = self.rng.random_bool(0.5);
+                let genes = genome.connections.len();
+                // Stanley's "num > endpart": the genes after the first 80 %, in a genome of ten or more.
+                let tail_from = if genes >= 10 { (genes as f64 * 0.8).floor() as usize + 1 } else { genes };
+                for (i, gene) in genome.connections.iter_mut().enumerate() {
+                    // (perturbed, replaced) probabilities; the rest is kept.
+                    let (perturb, replace) = match (severe, i >= tail_from) {
+                        (true, _) => (0.7, 0.2),
+                        (false, true) => (0.5, 0.2),
+                        (false, false) => (1.0, 0.0),
+                    };
+                    let u: f64 = self.rng.random();
+                    let step = symmetric(self.rng, c.weight_perturb_power);
+                    if u < perturb {
+                        gene.weight += step;
+                    } else if u < perturb + replace {
+                        gene.weight = step;
+                    }
+                    gene.weight = gene.weight.clamp(-c.weight_max, c.weight_max);
+                }
+            }
         }
     }
 
@@ -255,14 +281,19 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     fn start(registry: &mut InnovationRegistry) -> Genome {
-        let mut g = Genome::empty(2, 1, Activation::TwoTanh);
-        for i in 0..2 {
-            let innovation = registry.connection(NodeId(i), NodeId(2));
+        inputs_to_output(registry, 2, 0.5)
+    }
+
+    /// `inputs` inputs, each joined to the one output by a gene of `weight`.
+    fn inputs_to_output(registry: &mut InnovationRegistry, inputs: u32, weight: f64) -> Genome {
+        let mut g = Genome::empty(inputs, 1, Activation::TwoTanh);
+        for i in 0..inputs {
+            let innovation = registry.connection(NodeId(i), NodeId(inputs));
             g.insert_connection(ConnectionGene {
                 innovation,
                 input: NodeId(i),
-                output: NodeId(2),
-                weight: 0.5,
+                output: NodeId(inputs),
+                weight,
                 enabled: true,
             });
         }
@@ -367,5 +398,76 @@ mod tests {
         assert!(m.remove_node(&mut g));
         assert_eq!(g.hidden_count(), 0);
         g.validate().unwrap();
+    }
+
+    #[test]
+    fn stanleys_weight_mutation_refines_or_shakes_a_genome_as_a_whole() {
+        let mut config = NeatConfig::preset(Preset::Canonical);
+        config.weight_mutation = WeightMutation::Stanley;
+        config.weight_perturb_power = 1.0;
+        config.weight_max = 1_000.0;
+        let mut registry = InnovationRegistry::new(20, 1);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let g = inputs_to_output(&mut registry, 20, 100.0);
+        // From 100: a perturbed gene lands in [99, 101], a replaced one in [-1, 1], a kept one stays.
+        #[derive(PartialEq)]
+        enum Fate {
+            Perturbed,
+            Replaced,
+            Kept,
+        }
+        let fate = |w: f64| match w {
+            100.0 => Fate::Kept,
+            w if (99.0..=101.0).contains(&w) => Fate::Perturbed,
+            w => {
+                assert!((-1.0..=1.0).contains(&w), "a replacement is drawn within the step: {w}");
+                Fate::Replaced
+            }
+        };
+        let mut m = Mutator { config: &config, registry: &mut registry, rng: &mut rng };
+        let calls = 4_000;
+        let (mut severe, mut severe_head, mut mild_tail) = (0, [0usize; 3], [0usize; 3]);
+        for _ in 0..calls {
+            let mut child = g.clone();
+            m.mutate_all_weights(&mut child);
+            let fates: Vec<Fate> = child.connections.iter().map(|c| fate(c.weight)).collect();
+            let count = |genes: &[Fate], f: Fate| genes.iter().filter(|&x| *x == f).count();
+            // Genes 0-16 are the head (the tail is gene 17 on: index > 0.8 x 20).
+            let (head, tail) = fates.split_at(17);
+            if head.iter().all(|f| *f == Fate::Perturbed) {
+                for (k, f) in [Fate::Perturbed, Fate::Replaced, Fate::Kept].into_iter().enumerate() {
+                    mild_tail[k] += count(tail, f);
+                }
+            } else {
+                severe += 1;
+                for (k, f) in [Fate::Perturbed, Fate::Replaced, Fate::Kept].into_iter().enumerate() {
+                    severe_head[k] += count(head, f);
+                }
+            }
+        }
+        let share = |n: usize, of: usize| n as f64 / of as f64;
+        // Half the calls are severe (a severe call leaves all 17 head genes perturbed with 0.7^17).
+        assert!((share(severe, calls) - 0.5).abs() < 0.03, "severe calls: {severe} of {calls}");
+        let head_genes = 17 * severe;
+        for (k, want) in [0.7, 0.2, 0.1].into_iter().enumerate() {
+            let got = share(severe_head[k], head_genes);
+            assert!((got - want).abs() < 0.02, "severe call, head gene fate {k}: {got}, want {want}");
+        }
+        let tail_genes = 3 * (calls - severe);
+        for (k, want) in [0.5, 0.2, 0.3].into_iter().enumerate() {
+            let got = share(mild_tail[k], tail_genes);
+            assert!((got - want).abs() < 0.03, "mild call, tail gene fate {k}: {got}, want {want}");
+        }
+        // A genome of fewer than ten genes has no tail: a mild call perturbs every gene.
+        let mut small = start(m.registry);
+        let mut mild_all = 0;
+        for _ in 0..200 {
+            let before = small.clone();
+            m.mutate_all_weights(&mut small);
+            let changed =
+                small.connections.iter().zip(&before.connections).filter(|(a, b)| a.weight != b.weight).count();
+            mild_all += usize::from(changed == 2);
+        }
+        assert!(mild_all > 100, "at least the mild half perturbs both genes: {mild_all} of 200");
     }
 }
