@@ -3,7 +3,7 @@
 //! The simulation itself lives in `neatwalk-eval`; the coordinator needs the names (to draw
 //! networks and export controllers) and the config (to refuse a bad experiment at submit).
 //!
-//! ## Inputs (15, 17, 18 or 20), each scaled to about [-1, 1]
+//! ## Inputs (15 to 24), each scaled to about [-1, 1]
 //! | # | input | unit | scaling |
 //! |---|---|---|---|
 //! | 0 | torso forward velocity | m/s | / 2 |
@@ -13,7 +13,8 @@
 //! | 9-14 | the same joints' angular velocities | rad/s | / 10 |
 //! | 15 | torso pitch rate, same sign as the pitch (only when `balance_inputs`) | rad/s | / 5 |
 //! | 16-17 | right, left foot touches the ground: 1, else 0 (only when `balance_inputs`) | - | - |
-//! | next 2 | gait clock `sin`, `cos` of `2 pi gait_clock_hz t` (only when `gait_clock_hz > 0`): 15-16, or 18-19 after the balance inputs | - | - |
+//! | next 4 | foot placement (only when `placement_inputs`), per leg, right then left, each 0 unless that leg's foot is off the ground: the whole body's forward velocity (its centre of mass's), and the centre of mass's lead over the other foot | m/s, m | / 2, / 0.5 |
+//! | next 2 | gait clock `sin`, `cos` of `2 pi gait_clock_hz t` (only when `gait_clock_hz > 0`): the last two inputs | - | - |
 //!
 //! The reference fed raw angles and per-step differences x 100 (1 m/s read as 0.417);
 //! physical units scaled by fixed constants make a controller independent of the step.
@@ -38,26 +39,37 @@ pub const MAX_URDF_BYTES: usize = 1 << 20;
 pub const BODY_INPUTS: usize = 15;
 /// The optional balance inputs: torso pitch rate and the two foot contacts.
 pub const BALANCE_INPUTS: usize = 3;
+/// The optional foot-placement inputs: per leg, the body's velocity and its lead over
+/// the other foot, each gated by that leg's foot being off the ground.
+pub const PLACEMENT_INPUTS: usize = 4;
 /// The optional gait clock's inputs.
 pub const CLOCK_INPUTS: usize = 2;
 /// How long (s) a foot must have been off the ground for its touching down to reset the
 /// gait clock (`[task] gait_clock_reset`): a foot that chatters in stance resets nothing.
 pub const CLOCK_RESET_SWING_SECONDS: f64 = 0.05;
 /// Inputs with every option on.
-pub const MAX_INPUTS: usize = BODY_INPUTS + BALANCE_INPUTS + CLOCK_INPUTS;
+pub const MAX_INPUTS: usize = BODY_INPUTS + BALANCE_INPUTS + PLACEMENT_INPUTS + CLOCK_INPUTS;
 
 /// Which optional inputs a controller reads after the 15 body inputs, in this order: the
-/// balance inputs, then the gait clock. The count alone tells them apart (15, 18, 17,
-/// 20), so a genome's input count says which layout its run had.
+/// balance inputs, the foot-placement inputs, then the gait clock. The count alone tells
+/// them apart (15, 17, 18, 19, 20, 21, 22, 24), so a genome's input count says which
+/// layout its run had.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct InputLayout {
     /// Torso pitch rate and foot contacts (`[task] balance_inputs`).
     pub balance: bool,
+    /// The foot-placement inputs (`[task] placement_inputs`).
+    pub placement: bool,
     /// The gait clock (`[task] gait_clock_hz > 0`).
     pub clock: bool,
 }
 
 impl InputLayout {
+    /// Every layout, each once.
+    pub fn all() -> impl Iterator<Item = InputLayout> {
+        (0..8u8).map(|bits| InputLayout { balance: bits & 1 != 0, placement: bits & 2 != 0, clock: bits & 4 != 0 })
+    }
+
     /// Number of inputs.
     pub fn count(&self) -> usize {
         self.clock_index() + usize::from(self.clock) * CLOCK_INPUTS
@@ -65,19 +77,23 @@ impl InputLayout {
 
     /// The layout with `count` inputs, if one has that many.
     pub fn from_count(count: usize) -> Option<InputLayout> {
-        [false, true]
-            .into_iter()
-            .flat_map(|balance| [false, true].map(|clock| InputLayout { balance, clock }))
-            .find(|l| l.count() == count)
+        InputLayout::all().find(|l| l.count() == count)
+    }
+
+    /// Index of the first foot-placement input (when `placement`).
+    pub fn placement_index(&self) -> usize {
+        BODY_INPUTS + usize::from(self.balance) * BALANCE_INPUTS
     }
 
     /// Index of the first clock input (when `clock`).
     pub fn clock_index(&self) -> usize {
-        BODY_INPUTS + usize::from(self.balance) * BALANCE_INPUTS
+        self.placement_index() + usize::from(self.placement) * PLACEMENT_INPUTS
     }
 
     /// How many inputs, from the first, carry `[task.perturbation] sensor_noise`: the body
-    /// inputs and the pitch rate; the contacts are events and the clock is exact.
+    /// inputs and the pitch rate; the contacts are events, the foot-placement inputs are
+    /// gated by them (noise on a gated zero would be a contact's tell) and the clock is
+    /// exact.
     pub fn noisy_count(&self) -> usize {
         BODY_INPUTS + usize::from(self.balance)
     }
@@ -89,6 +105,12 @@ impl InputLayout {
         names.extend(JOINT_NAMES.iter().map(|j| format!("{j} velocity")));
         if self.balance {
             names.extend(["torso pitch rate", "right foot contact", "left foot contact"].map(String::from));
+        }
+        if self.placement {
+            names.extend(
+                ["right swing: body vx", "right swing: body lead", "left swing: body vx", "left swing: body lead"]
+                    .map(String::from),
+            );
         }
         if self.clock {
             names.extend(["clock sin".to_string(), "clock cos".to_string()]);
@@ -170,6 +192,25 @@ pub struct BipedConfig {
     /// and no torso rotation rate, which is what a balance reflex or a step in time with
     /// the ground reads (docs/DECISIONS.md).
     pub balance_inputs: bool,
+    /// Adds four inputs after the balance inputs (if any) for the balance law of SIMBICON
+    /// (Yin et al. 2007), which aims the swing leg at `theta_d + c_d d + c_v v`: per leg,
+    /// right then left, the whole body's forward velocity `v` and its centre of mass's
+    /// lead `d` over the other (stance) foot, both 0 while that leg's foot touches the
+    /// ground. A network needs only two links per leg to the swing hip to express the
+    /// law; without the gate it would need a product of the contact and the state, which
+    /// sums of tanh nodes hardly make (docs/DECISIONS.md).
+    pub placement_inputs: bool,
+    /// SIMBICON's foot-placement law as a fixed reflex under the network: while a leg's
+    /// foot is off the ground, `placement_lead_gain * d + placement_velocity_gain * v`
+    /// (rad) is added to that leg's hip target (clamped to the hip's range), `d` (m) and
+    /// `v` (m/s) as for [`BipedConfig::placement_inputs`]; a positive hip angle swings the
+    /// leg forward, so positive gains step further ahead of a body that leads or is fast.
+    /// Both 0: off. Part of the task, not of the network: an exported controller's
+    /// caller applies it too (docs/DECISIONS.md).
+    pub placement_lead_gain: f64,
+    /// The velocity gain `c_v` (rad per m/s) of the foot-placement reflex; see
+    /// [`BipedConfig::placement_lead_gain`].
+    pub placement_velocity_gain: f64,
     /// `biped-stand` constants.
     pub stand: StandConfig,
     /// `biped-walk` constants (the reference's walking fitness).
@@ -365,6 +406,9 @@ impl Default for BipedConfig {
             gait_clock_hz: 0.0,
             gait_clock_reset: false,
             balance_inputs: false,
+            placement_inputs: false,
+            placement_lead_gain: 0.0,
+            placement_velocity_gain: 0.0,
             stand: StandConfig::default(),
             walk: WalkConfig::default(),
             walk_distance: WalkDistanceConfig::default(),
@@ -474,7 +518,7 @@ pub struct BipedConfigError {
 impl BipedConfig {
     /// The controller inputs under this config.
     pub fn input_layout(&self) -> InputLayout {
-        InputLayout { balance: self.balance_inputs, clock: self.gait_clock_hz > 0.0 }
+        InputLayout { balance: self.balance_inputs, placement: self.placement_inputs, clock: self.gait_clock_hz > 0.0 }
     }
 
     /// Number of controller inputs under this config.
@@ -532,6 +576,11 @@ impl BipedConfig {
         )?;
         check((1..=100).contains(&e.control_every), "control_every", "in [1, 100]", e.control_every.to_string())?;
         check(e.output_scale > 0.0 && e.output_scale <= 1.0, "output_scale", "in (0, 1]", e.output_scale.to_string())?;
+        for (gain, key) in
+            [(e.placement_lead_gain, "placement_lead_gain"), (e.placement_velocity_gain, "placement_velocity_gain")]
+        {
+            check((-5.0..=5.0).contains(&gain), key, "in [-5, 5] rad per m (or m/s)", gain.to_string())?;
+        }
         check(
             (0.0..=10.0).contains(&e.target_smoothing),
             "target_smoothing",
@@ -659,19 +708,22 @@ mod tests {
 
     #[test]
     fn names_have_the_right_counts() {
-        for balance in [false, true] {
-            for clock in [false, true] {
-                let layout = InputLayout { balance, clock };
-                assert_eq!(layout.names().len(), layout.count());
-                assert_eq!(InputLayout::from_count(layout.count()), Some(layout));
-            }
+        for layout in InputLayout::all() {
+            assert_eq!(layout.names().len(), layout.count());
+            assert_eq!(InputLayout::from_count(layout.count()), Some(layout));
         }
+        let counts: std::collections::BTreeSet<usize> = InputLayout::all().map(|l| l.count()).collect();
+        assert_eq!(counts.len(), 8, "every layout has its own count: {counts:?}");
         assert_eq!(InputLayout::from_count(16), None);
-        let all = InputLayout { balance: true, clock: true };
-        assert_eq!((all.count(), all.clock_index()), (MAX_INPUTS, 18));
+        let all = InputLayout { balance: true, placement: true, clock: true };
+        assert_eq!((all.count(), all.placement_index(), all.clock_index()), (MAX_INPUTS, 18, 22));
         assert_eq!(all.names()[15], "torso pitch rate");
-        assert_eq!(all.names()[18], "clock sin");
-        assert_eq!(InputLayout { balance: false, clock: true }.clock_index(), 15);
+        assert_eq!(all.names()[18], "right swing: body vx");
+        assert_eq!(all.names()[22], "clock sin");
+        let both = InputLayout { balance: true, placement: false, clock: true };
+        assert_eq!((both.count(), both.clock_index()), (20, 18));
+        assert_eq!(InputLayout { clock: true, ..InputLayout::default() }.clock_index(), 15);
+        assert_eq!(InputLayout { placement: true, clock: true, ..InputLayout::default() }.clock_index(), 19);
         assert_eq!((InputLayout::default().noisy_count(), all.noisy_count()), (15, 16));
         assert_eq!(output_names().len(), 6);
         assert_eq!(InputLayout::default().names()[3], "hip_r angle");
@@ -722,6 +774,16 @@ mod tests {
             assert_eq!(e.key, "task.target_smoothing");
         }
         BipedConfig { target_smoothing: 0.05, ..BipedConfig::default() }.validate("task").unwrap();
+        let e = BipedConfig { placement_velocity_gain: 7.0, ..BipedConfig::default() }.validate("task").unwrap_err();
+        assert_eq!(
+            (e.key.as_str(), e.problem.as_str()),
+            ("task.placement_velocity_gain", "must be in [-5, 5] rad per m (or m/s), got 7")
+        );
+        let e = BipedConfig { placement_lead_gain: -5.5, ..BipedConfig::default() }.validate("task").unwrap_err();
+        assert_eq!(e.key, "task.placement_lead_gain");
+        BipedConfig { placement_lead_gain: 0.5, placement_velocity_gain: -0.2, ..BipedConfig::default() }
+            .validate("task")
+            .unwrap();
     }
 
     #[test]
@@ -807,5 +869,7 @@ mod tests {
         let both = BipedConfig { balance_inputs: true, ..c };
         assert_eq!(both.inputs(), 20);
         assert_eq!(BipedConfig { balance_inputs: true, ..BipedConfig::default() }.inputs(), 18);
+        let placed = BipedConfig { placement_inputs: true, ..both };
+        assert_eq!(placed.inputs(), 24);
     }
 }

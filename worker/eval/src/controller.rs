@@ -16,7 +16,8 @@ use rand_chacha::ChaCha8Rng;
 pub const OUTPUTS: usize = 6;
 
 /// Builds the scaled inputs from the episode's state: the 15 body inputs, the balance
-/// inputs when `config.balance_inputs`, then the gait clock's two, `sin` and `cos` of
+/// inputs when `config.balance_inputs`, the foot-placement inputs when
+/// `config.placement_inputs`, then the gait clock's two, `sin` and `cos` of
 /// `clock_angle` ([`GaitClock::angle`]), when `config.gait_clock_hz > 0`. Returns how
 /// many were written.
 pub fn observe(
@@ -44,12 +45,56 @@ pub fn observe(
             out[BODY_INPUTS + 1 + k] = if touches { 1.0 } else { 0.0 };
         }
     }
+    if layout.placement {
+        for (k, swing) in swing_state(episode).into_iter().enumerate() {
+            let at = layout.placement_index() + 2 * k;
+            (out[at], out[at + 1]) = swing.map_or((0.0, 0.0), |(v, d)| (v / 2.0, d / 0.5));
+        }
+    }
     if layout.clock {
         let (sin, cos) = libm::sincos(clock_angle);
         out[layout.clock_index()] = sin;
         out[layout.clock_index() + 1] = cos;
     }
     layout.count()
+}
+
+/// Per leg (right, left), while its foot is off the ground: the whole body's forward
+/// velocity (m/s) and its centre of mass's lead over the other, stance, foot (m), the `v`
+/// and `d` of SIMBICON's foot-placement law; `None` while the foot touches the ground.
+pub fn swing_state(episode: &Episode<'_>) -> [Option<(f64, f64)>; 2] {
+    let (com_x, com_vx) = episode.centre_of_mass();
+    let contacts = episode.foot_contacts();
+    let feet = episode.feet();
+    std::array::from_fn(|k| (!contacts[k]).then(|| (f64::from(com_vx), f64::from(com_x - feet[1 - k].x))))
+}
+
+/// `[task] placement_lead_gain` and `placement_velocity_gain`: the foot-placement reflex
+/// under the network, which adds `c_d d + c_v v` to a swinging leg's hip target.
+#[derive(Debug, Clone, Copy)]
+pub struct PlacementReflex {
+    lead_gain: f64,
+    velocity_gain: f64,
+}
+
+impl PlacementReflex {
+    /// The reflex of `config`; `None` when both gains are 0.
+    pub fn new(config: &BipedConfig) -> Option<PlacementReflex> {
+        let (lead_gain, velocity_gain) = (config.placement_lead_gain, config.placement_velocity_gain);
+        (lead_gain != 0.0 || velocity_gain != 0.0).then_some(PlacementReflex { lead_gain, velocity_gain })
+    }
+
+    /// Moves each swinging leg's hip target by the law, within the hip's range.
+    pub fn apply(&self, episode: &Episode<'_>, robot: &RobotModel, targets: &mut [f64; OUTPUTS]) {
+        for (k, swing) in swing_state(episode).into_iter().enumerate() {
+            if let Some((v, d)) = swing {
+                // Joints run hip, knee, ankle per leg, right then left.
+                let (hip, joint) = (3 * k, &robot.joints[3 * k]);
+                targets[hip] =
+                    (targets[hip] + self.lead_gain * d + self.velocity_gain * v).clamp(joint.lower, joint.upper);
+            }
+        }
+    }
 }
 
 /// The gait clock of one episode: its angle is `2 pi gait_clock_hz t`, or, with

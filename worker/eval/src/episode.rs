@@ -2,7 +2,7 @@
 //! that fitness functions, metrics and replays read.
 
 use crate::conditions::{EpisodeConditions, Ground, SensorNoise};
-use crate::controller::{Controller, GaitClock, TargetSmoother, observe};
+use crate::controller::{Controller, GaitClock, PlacementReflex, TargetSmoother, observe};
 use crate::sim::{BipedSim, LinkPose};
 use neatwalk_shared::biped::MAX_INPUTS;
 use rand::{Rng, SeedableRng};
@@ -99,6 +99,7 @@ pub fn run_episode_in(
     };
     let mut inputs = [0.0; MAX_INPUTS];
     let mut clock = GaitClock::new(config);
+    let reflex = PlacementReflex::new(config);
     let mut smoother = TargetSmoother::new(config, episode.joint_angles().map(f64::from));
     for step in 0..total_steps {
         if step % u64::from(config.control_every) == 0 {
@@ -107,6 +108,9 @@ pub fn run_episode_in(
                 noise.apply(&mut inputs[..config.input_layout().noisy_count()]);
             }
             let mut targets = controller.targets(&inputs[..n], robot);
+            if let Some(reflex) = &reflex {
+                reflex.apply(&episode, robot, &mut targets);
+            }
             if let Some(smoother) = &mut smoother {
                 targets = smoother.apply(targets);
             }
@@ -142,8 +146,7 @@ pub fn run_episode_in(
             effort += tau.abs().min(j.effort) / j.effort;
         }
         let pitch = f64::from(torso.pitch);
-        let ankle_r = episode.link_pose(robot.joints[2].child);
-        let ankle_l = episode.link_pose(robot.joints[5].child);
+        let feet = episode.feet();
         let contact = episode.foot_contacts();
         clock.after_step(contact, (step + 1) as f64 * t.dt);
         t.records.push(StepRecord {
@@ -153,7 +156,7 @@ pub fn run_episode_in(
             vx: f64::from(vx),
             leg_angle: [f64::from(q[0]) + pitch, f64::from(q[3]) + pitch],
             contact,
-            foot_x: [f64::from(ankle_r.x), f64::from(ankle_l.x)],
+            foot_x: feet.map(|f| f64::from(f.x)),
             effort: effort / robot.joints.len() as f64,
         });
         t.max_speed = t.max_speed.max(f64::from(episode.max_speed()));

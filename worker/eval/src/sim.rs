@@ -402,6 +402,24 @@ impl Episode<'_> {
         -self.world.bodies[self.sim.link_bodies[0]].angvel().y
     }
 
+    /// The whole robot's centre of mass: forward position (m) and forward velocity (m/s),
+    /// from each link's mass as this episode has it.
+    pub fn centre_of_mass(&self) -> (f32, f32) {
+        let (mut mass, mut moment, mut momentum) = (0.0f32, 0.0f32, 0.0f32);
+        for &h in &self.sim.link_bodies {
+            let b = &self.world.bodies[h];
+            mass += b.mass();
+            moment += b.mass() * b.center_of_mass().x;
+            momentum += b.mass() * b.linvel().x;
+        }
+        (moment / mass, momentum / mass)
+    }
+
+    /// Poses of the two foot links (right, left): their frames are at the ankles.
+    pub fn feet(&self) -> [LinkPose; 2] {
+        [2, 5].map(|ankle| self.link_pose(self.sim.robot.joints[ankle].child))
+    }
+
     /// Joint angles (rad), in `JOINT_NAMES` order.
     pub fn joint_angles(&self) -> [f32; 6] {
         std::array::from_fn(|i| {

@@ -399,3 +399,121 @@ fn eight_solver_passes_bring_a_held_pose_to_rest_where_two_leave_it_rocking() {
     assert!(two > 1e-3, "two passes: torso pitch range {two} rad over the last 4 s");
     assert!(eight < 1e-5, "eight passes: torso pitch range {eight} rad over the last 4 s");
 }
+
+#[test]
+fn the_placement_inputs_read_the_body_over_the_stance_foot_while_a_foot_swings() {
+    // Flailing, never ended by a fall, with every option on: the placement inputs sit
+    // between the balance inputs and the clock and change neither.
+    let base = BipedConfig { fall_height: 0.0, gait_clock_hz: 1.5, balance_inputs: true, ..BipedConfig::default() };
+    let mut plain = FlailRecorder(RandomController::new(5, 24), Vec::new());
+    run_episode(&sim(base.clone()), &mut plain, 1, EpisodeOptions::default());
+    let s = sim(BipedConfig { placement_inputs: true, ..base });
+    let robot = s.robot().clone();
+    let mut r = FlailRecorder(RandomController::new(5, 24), Vec::new());
+    let options = EpisodeOptions { frame_every: Some(1), ..Default::default() };
+    let t = run_episode(&s, &mut r, 1, options);
+    assert!(r.1.iter().all(|i| i.len() == 24));
+    // The centre of mass from the recorded link poses and the model's boxes, apart from
+    // the physics engine's own bookkeeping that the inputs read.
+    let mass: f64 = robot.links.iter().map(|l| l.mass).sum();
+    let com_x = |poses: &[neatwalk_eval::sim::LinkPose]| {
+        let moment: f64 = robot
+            .links
+            .iter()
+            .zip(poses)
+            .map(|(l, p)| {
+                let (sin, cos) = f64::from(p.pitch).sin_cos();
+                // Pitch turns about -y: a point above the frame moves back as it grows.
+                l.mass * (f64::from(p.x) + cos * l.box_center[0] - sin * l.box_center[2])
+            })
+            .sum();
+        moment / mass
+    };
+    let dt = 1.0 / 120.0;
+    let (mut gated, mut open) = ([0; 2], [0; 2]);
+    let (mut reads, mut moved) = (Vec::new(), Vec::new());
+    for step in 2..r.1.len() {
+        let inputs = &r.1[step];
+        assert_eq!(inputs[..18], plain.1[step][..18], "step {step}");
+        assert_eq!(inputs[22..], plain.1[step][18..], "step {step}");
+        // Observed before step `step`: the state after step - 1, which frame `step` drew.
+        let seen = &t.records[step - 1];
+        let com = com_x(&t.frames[step]);
+        for k in 0..2 {
+            let (v, lead) = (inputs[18 + 2 * k], inputs[19 + 2 * k]);
+            if seen.contact[k] {
+                assert_eq!((v, lead), (0.0, 0.0), "step {step}, leg {k} stands: its inputs are shut");
+                gated[k] += 1;
+            } else {
+                let other = seen.foot_x[1 - k];
+                assert!(
+                    (0.5 * lead - (com - other)).abs() < 2e-3,
+                    "step {step}, leg {k}: lead {lead}, com {com}, foot {other}"
+                );
+                reads.push(2.0 * v);
+                moved.push((com - com_x(&t.frames[step - 1])) / dt);
+                open[k] += 1;
+            }
+        }
+    }
+    assert!(
+        gated.iter().chain(&open).all(|&n| n > 20),
+        "gated {gated:?}, open {open:?}: the test exercised too little"
+    );
+    let n = reads.len() as f64;
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / n;
+    let (mr, mm) = (mean(&reads), mean(&moved));
+    let cov: f64 = reads.iter().zip(&moved).map(|(a, b)| (a - mr) * (b - mm)).sum();
+    let var = |v: &[f64], m: f64| v.iter().map(|a| (a - m).powi(2)).sum::<f64>();
+    let correlation = cov / (var(&reads, mr) * var(&moved, mm)).sqrt();
+    assert!(correlation > 0.9, "the body's velocity against its centre's motion: correlation {correlation}");
+}
+
+#[test]
+fn the_placement_reflex_moves_only_a_swinging_legs_hip_by_the_law() {
+    use neatwalk_eval::conditions::EpisodeConditions;
+    use neatwalk_eval::controller::{PlacementReflex, swing_state};
+    let config = BipedConfig {
+        fall_height: 0.0,
+        placement_lead_gain: 0.5,
+        placement_velocity_gain: 0.3,
+        ..BipedConfig::default()
+    };
+    assert!(PlacementReflex::new(&BipedConfig::default()).is_none(), "off by default");
+    let reflex = PlacementReflex::new(&config).unwrap();
+    let s = sim(config.clone());
+    let robot = s.robot().clone();
+    let mut episode = s.episode(&EpisodeConditions::draw(&config, robot.links.len(), 1));
+    let mut flail = RandomController::new(5, 24);
+    let (mut swung, mut stood) = (0, 0);
+    for _ in 0..600 {
+        let mut targets = flail.targets(&[], &robot);
+        let before = targets;
+        let swing = swing_state(&episode);
+        reflex.apply(&episode, &robot, &mut targets);
+        for (k, leg) in swing.iter().enumerate() {
+            let hip = 3 * k;
+            match leg {
+                Some((v, d)) => {
+                    let j = &robot.joints[hip];
+                    let expected = (before[hip] + 0.5 * d + 0.3 * v).clamp(j.lower, j.upper);
+                    assert_eq!(targets[hip], expected);
+                    swung += usize::from(targets[hip] != before[hip]);
+                }
+                None => {
+                    assert_eq!(targets[hip], before[hip], "a standing leg's hip is the controller's");
+                    stood += 1;
+                }
+            }
+            assert_eq!(targets[hip + 1..hip + 3], before[hip + 1..hip + 3], "knees and ankles are the controller's");
+        }
+        episode.set_targets(&targets);
+        episode.step();
+    }
+    assert!(swung > 50 && stood > 50, "swung {swung}, stood {stood}: the test exercised too little");
+    // In an episode the reflex acts: the same flailing with it on goes elsewhere.
+    let run = |c: BipedConfig| run_episode(&sim(c), &mut RandomController::new(5, 24), 1, EpisodeOptions::default());
+    let base = BipedConfig { fall_height: 0.0, ..BipedConfig::default() };
+    assert_eq!(hash(&run(base.clone())), hash(&run(BipedConfig { placement_lead_gain: 0.0, ..base.clone() })));
+    assert_ne!(hash(&run(base)), hash(&run(config)));
+}
