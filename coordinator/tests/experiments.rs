@@ -26,7 +26,9 @@ fn shipped() -> Vec<(String, Experiment)> {
 fn every_shipped_experiment_parses_under_its_own_name() {
     let experiments = shipped();
     let stems: Vec<&str> = experiments.iter().map(|(s, _)| s.as_str()).collect();
-    for expected in ["stand", "stand-robust", "walk", "walk-distance", "walk-noclock", "walk-robust", "xor"] {
+    for expected in
+        ["stand", "stand-robust", "walk", "walk-distance", "walk-noclock", "walk-reflex", "walk-robust", "xor"]
+    {
         assert!(stems.contains(&expected), "{expected}.toml is shipped (found {stems:?})");
     }
     for (stem, e) in &experiments {
@@ -42,4 +44,20 @@ fn the_clock_free_walker_sees_no_clock() {
     // 15 body inputs and the 3 balance inputs, no clock; walk-distance has its clock's two.
     assert_eq!(noclock.shape(), (18, 6));
     assert_eq!(clocked.shape(), (17, 6));
+}
+
+#[test]
+fn the_reflex_walker_is_walk_robust_with_the_law_under_its_network() {
+    let experiments = shipped();
+    let biped = |stem: &str| {
+        let (_, e) = experiments.iter().find(|(s, _)| s == stem).unwrap_or_else(|| panic!("{stem}.toml"));
+        (e.task.biped.clone().expect("a biped task"), e.shape())
+    };
+    let ((reflex, shape), (robust, robust_shape)) = (biped("walk-reflex"), biped("walk-robust"));
+    assert_eq!((reflex.placement_lead_gain, reflex.placement_velocity_gain), (0.5, 0.2));
+    assert_eq!((robust.placement_lead_gain, robust.placement_velocity_gain), (0.0, 0.0));
+    // A reflex, not inputs: the network is walk-robust's.
+    assert!(!reflex.placement_inputs);
+    assert_eq!(shape, robust_shape);
+    assert_eq!((reflex.perturbation, reflex.episode_seconds), (robust.perturbation, robust.episode_seconds));
 }
