@@ -123,6 +123,17 @@ fn the_gait_clock_adds_two_inputs_and_the_standing_pose_reads_zero() {
     assert_eq!(r.0[100][..15], plain.0[100][..]);
 }
 
+/// Pearson's correlation of two equally long series: how well an input tracks the motion
+/// it should read, where the two differ by a step's lag and by contact corrections.
+fn correlation(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len() as f64;
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / n;
+    let (ma, mb) = (mean(a), mean(b));
+    let cov: f64 = a.iter().zip(b).map(|(x, y)| (x - ma) * (y - mb)).sum();
+    let var = |v: &[f64], m: f64| v.iter().map(|x| (x - m).powi(2)).sum::<f64>();
+    cov / (var(a, ma) * var(b, mb)).sqrt()
+}
+
 /// Records the inputs of a random flailing controller.
 struct FlailRecorder(RandomController, Vec<Vec<f64>>);
 
@@ -162,12 +173,7 @@ fn the_balance_inputs_read_the_pitch_rate_and_the_contacts_the_episode_records()
         rates.push(5.0 * inputs[15]);
         moved.push((t.records[s - 2].pitch - t.records[s - 3].pitch) / dt);
     }
-    let n = rates.len() as f64;
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / n;
-    let (mr, mm) = (mean(&rates), mean(&moved));
-    let cov: f64 = rates.iter().zip(&moved).map(|(a, b)| (a - mr) * (b - mm)).sum();
-    let var = |v: &[f64], m: f64| v.iter().map(|a| (a - m).powi(2)).sum::<f64>();
-    let correlation = cov / (var(&rates, mr) * var(&moved, mm)).sqrt();
+    let correlation = correlation(&rates, &moved);
     let max_rate = rates.iter().fold(0.0f64, |a, r| a.max(r.abs()));
     assert!(correlation > 0.95, "pitch rate against the pitch's change: correlation {correlation}");
     assert!(max_rate > 1.0 && lifted > 0 && landed > 0, "{max_rate} {lifted} {landed}: the test exercised nothing");
@@ -460,12 +466,7 @@ fn the_placement_inputs_read_the_body_over_the_stance_foot_while_a_foot_swings()
         gated.iter().chain(&open).all(|&n| n > 20),
         "gated {gated:?}, open {open:?}: the test exercised too little"
     );
-    let n = reads.len() as f64;
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / n;
-    let (mr, mm) = (mean(&reads), mean(&moved));
-    let cov: f64 = reads.iter().zip(&moved).map(|(a, b)| (a - mr) * (b - mm)).sum();
-    let var = |v: &[f64], m: f64| v.iter().map(|a| (a - m).powi(2)).sum::<f64>();
-    let correlation = cov / (var(&reads, mr) * var(&moved, mm)).sqrt();
+    let correlation = correlation(&reads, &moved);
     assert!(correlation > 0.9, "the body's velocity against its centre's motion: correlation {correlation}");
 }
 
