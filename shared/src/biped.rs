@@ -16,6 +16,10 @@
 //! | next 4 | foot placement (only when `placement_inputs`), per leg, right then left, each 0 unless that leg's foot is off the ground: the whole body's forward velocity (its centre of mass's), and the centre of mass's lead over the other foot | m/s, m | / 2, / 0.5 |
 //! | next 2 | gait clock `sin`, `cos` of `2 pi gait_clock_hz t` (only when `gait_clock_hz > 0`): the last two inputs | - | - |
 //!
+//! With `[task] mirrored_legs` the network reads these by role, not by side: in the second
+//! half of each clock cycle the right and left legs trade places in the inputs and the
+//! outputs, and the clock inputs run at twice the rate ([`InputLayout::mirror`]).
+//!
 //! The reference fed raw angles and per-step differences x 100 (1 m/s read as 0.417);
 //! physical units scaled by fixed constants make a controller independent of the step.
 //!
@@ -117,6 +121,46 @@ impl InputLayout {
         }
         names
     }
+
+    /// The network's view of `inputs` (this layout's, with the clock) under
+    /// `[task] mirrored_legs`, written to `out`: the clock inputs `sin a`, `cos a` become
+    /// `sin 2a`, `cos 2a`, and in the clock's second half (`sin a < 0`) every right-leg
+    /// input trades places with its left-leg twin (angles, velocities, contacts, foot
+    /// placement). Returns whether the legs traded places; if they did, the network's
+    /// outputs trade places back ([`mirror_outputs`]). Panics without the clock, which
+    /// [`BipedConfig::validate`] demands of `mirrored_legs`.
+    pub fn mirror(&self, inputs: &[f64], out: &mut [f64]) -> bool {
+        out.copy_from_slice(inputs);
+        let clock = self.clock_index();
+        let (sin, cos) = (inputs[clock], inputs[clock + 1]);
+        (out[clock], out[clock + 1]) = (2.0 * sin * cos, cos * cos - sin * sin);
+        let swapped = sin < 0.0;
+        if swapped {
+            // (first right-leg input, its left twin, how many): a missing group swaps none.
+            let pairs = [
+                (3, 6, 3),
+                (9, 12, 3),
+                (BODY_INPUTS + 1, BODY_INPUTS + 2, usize::from(self.balance)),
+                (self.placement_index(), self.placement_index() + 2, 2 * usize::from(self.placement)),
+            ];
+            for (right, left, n) in pairs {
+                out[right..right + n].copy_from_slice(&inputs[left..left + n]);
+                out[left..left + n].copy_from_slice(&inputs[right..right + n]);
+            }
+        }
+        swapped
+    }
+}
+
+/// Under `[task] mirrored_legs`, the network's six outputs as joint order (right hip,
+/// knee, ankle, then left): in the clock's second half ([`InputLayout::mirror`] returned
+/// true) the network's right-leg outputs drive the left leg and its left-leg ones the
+/// right leg.
+pub fn mirror_outputs(outputs: &mut [f64; 6], swapped: bool) {
+    if swapped {
+        let (right, left) = outputs.split_at_mut(3);
+        right.swap_with_slice(left);
+    }
 }
 
 /// Names of the 6 outputs.
@@ -211,6 +255,16 @@ pub struct BipedConfig {
     /// The velocity gain `c_v` (rad per m/s) of the foot-placement reflex; see
     /// [`BipedConfig::placement_lead_gain`].
     pub placement_velocity_gain: f64,
+    /// A mirrored controller: the network drives the legs by role, not by side, and the
+    /// roles swap every half clock cycle, so whatever its right leg does in one half the
+    /// left leg does in the next (an alternating gait by construction). In the first half
+    /// of each cycle (the clock's angle, modulo `2 pi`, below `pi`) the network's right-leg
+    /// inputs and outputs are the right leg's; in the second half they are the left leg's
+    /// and its left-leg ones the right leg's ([`InputLayout::mirror`]); its clock inputs
+    /// are `sin`, `cos` of twice the angle, so it sees the same half cycle twice per
+    /// cycle. With `gait_clock_reset` a landing starts a half cycle: the leg that just
+    /// landed is the network's right leg. Needs the gait clock (docs/DECISIONS.md).
+    pub mirrored_legs: bool,
     /// `biped-stand` constants.
     pub stand: StandConfig,
     /// `biped-walk` constants (the reference's walking fitness).
@@ -409,6 +463,7 @@ impl Default for BipedConfig {
             placement_inputs: false,
             placement_lead_gain: 0.0,
             placement_velocity_gain: 0.0,
+            mirrored_legs: false,
             stand: StandConfig::default(),
             walk: WalkConfig::default(),
             walk_distance: WalkDistanceConfig::default(),
@@ -604,6 +659,12 @@ impl BipedConfig {
             "false without a gait clock (gait_clock_hz = 0)",
             e.gait_clock_reset.to_string(),
         )?;
+        check(
+            !e.mirrored_legs || e.gait_clock_hz > 0.0,
+            "mirrored_legs",
+            "false without a gait clock (gait_clock_hz = 0): the clock's halves swap the legs",
+            e.mirrored_legs.to_string(),
+        )?;
         check(e.stand.target_height > 0.0, "stand.target_height", "positive", e.stand.target_height.to_string())?;
         check(
             (2..=1000).contains(&e.walk.checkpoints),
@@ -779,6 +840,9 @@ mod tests {
             (e.key.as_str(), e.problem.as_str()),
             ("task.placement_velocity_gain", "must be in [-5, 5] rad per m (or m/s), got 7")
         );
+        let e = BipedConfig { mirrored_legs: true, ..BipedConfig::default() }.validate("task").unwrap_err();
+        assert_eq!(e.key, "task.mirrored_legs");
+        BipedConfig { mirrored_legs: true, gait_clock_hz: 1.5, ..BipedConfig::default() }.validate("task").unwrap();
         let e = BipedConfig { placement_lead_gain: -5.5, ..BipedConfig::default() }.validate("task").unwrap_err();
         assert_eq!(e.key, "task.placement_lead_gain");
         BipedConfig { placement_lead_gain: 0.5, placement_velocity_gain: -0.2, ..BipedConfig::default() }

@@ -6,7 +6,8 @@
 use crate::robot::RobotModel;
 use crate::sim::Episode;
 use neatwalk_shared::biped::{
-    BODY_INPUTS, BipedConfig, CLOCK_RESET_SWING_SECONDS, MAX_INPUTS, TargetMapping, signed_output,
+    BODY_INPUTS, BipedConfig, CLOCK_RESET_SWING_SECONDS, InputLayout, MAX_INPUTS, TargetMapping, mirror_outputs,
+    signed_output,
 };
 use neatwalk_shared::{Activation, Network};
 use rand::{Rng, SeedableRng};
@@ -194,13 +195,18 @@ pub trait Controller {
 }
 
 /// An evolved network; its outputs are read by [`signed_output`], clipped to [-1, 1] and
-/// scaled by `[task] output_scale` before the mapping.
+/// scaled by `[task] output_scale` before the mapping. With `[task] mirrored_legs` it
+/// reads and drives the legs by role ([`InputLayout::mirror`]).
 pub struct NetworkController<'a> {
     network: &'a mut Network,
     /// The output nodes' activations, looked up once rather than every control step.
     activations: [Activation; OUTPUTS],
     mapping: TargetMapping,
     scale: f64,
+    /// The layout to mirror, with `mirrored_legs`.
+    mirror: Option<InputLayout>,
+    /// The network's view of the inputs when mirrored.
+    view: [f64; MAX_INPUTS],
 }
 
 impl<'a> NetworkController<'a> {
@@ -209,18 +215,37 @@ impl<'a> NetworkController<'a> {
     pub fn new(network: &'a mut Network, config: &BipedConfig) -> NetworkController<'a> {
         network.reset();
         let activations = std::array::from_fn(|i| network.output_activation(i));
-        NetworkController { network, activations, mapping: config.target_mapping, scale: config.output_scale }
+        NetworkController {
+            network,
+            activations,
+            mapping: config.target_mapping,
+            scale: config.output_scale,
+            mirror: config.mirrored_legs.then(|| config.input_layout()),
+            view: [0.0; MAX_INPUTS],
+        }
     }
 }
 
 impl Controller for NetworkController<'_> {
     fn targets(&mut self, inputs: &[f64], robot: &RobotModel) -> [f64; OUTPUTS] {
         let mut out = [0.0; OUTPUTS];
-        self.network.activate(inputs, &mut out);
+        let swapped = match self.mirror {
+            Some(layout) => {
+                let view = &mut self.view[..inputs.len()];
+                let swapped = layout.mirror(inputs, view);
+                self.network.activate(view, &mut out);
+                swapped
+            }
+            None => {
+                self.network.activate(inputs, &mut out);
+                false
+            }
+        };
         for (o, &activation) in out.iter_mut().zip(&self.activations) {
             // NaN survives the clamp; the mapping reads it as 0.
             *o = self.scale * signed_output(*o, activation).clamp(-1.0, 1.0);
         }
+        mirror_outputs(&mut out, swapped);
         targets_from_outputs(&out, robot, self.mapping)
     }
 }
@@ -280,6 +305,71 @@ mod tests {
         let mut net = Network::compile(&genome).unwrap();
         let config = BipedConfig { output_scale, ..BipedConfig::default() };
         NetworkController::new(&mut net, &config).targets(&[0.0], &RobotModel::builtin())
+    }
+
+    #[test]
+    fn a_mirrored_controller_drives_each_leg_in_one_half_cycle_as_the_other_in_the_next() {
+        use neatwalk_shared::{ConnectionGene, NodeId};
+        use std::f64::consts::PI;
+        let layout = InputLayout { balance: true, placement: true, clock: true };
+        let n = layout.count();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut genome = Genome::empty(n as u32, OUTPUTS as u32, Activation::TwoTanh);
+        for (innovation, (i, o)) in (0..n as u32).flat_map(|i| (0..OUTPUTS as u32).map(move |o| (i, o))).enumerate() {
+            let (input, output) = (NodeId(i), NodeId(n as u32 + o));
+            let weight = rng.random_range(-0.3..0.3);
+            genome.insert_connection(ConnectionGene {
+                innovation: innovation as u64,
+                input,
+                output,
+                weight,
+                enabled: true,
+            });
+        }
+        let mut net = Network::compile(&genome).unwrap();
+        // The oracle: each input's twin is the input of the same name on the other side.
+        let names = layout.names();
+        let other_side = |name: &str| {
+            let swapped = name.replace("_r ", "_R ").replace("_l ", "_r ").replace("_R ", "_l ");
+            swapped.replace("right", "RIGHT").replace("left", "right").replace("RIGHT", "left")
+        };
+        let twin: Vec<usize> = names.iter().map(|m| names.iter().position(|o| *o == other_side(m)).unwrap()).collect();
+        assert_eq!((0..n).filter(|&i| twin[i] != i).count(), 18, "12 joint, 2 contact and 4 placement inputs");
+        let robot = RobotModel::builtin();
+        let config = |mirrored_legs| BipedConfig {
+            gait_clock_hz: 1.0,
+            balance_inputs: true,
+            placement_inputs: true,
+            mirrored_legs,
+            ..BipedConfig::default()
+        };
+        let (mirrored, plain) = (config(true), config(false));
+        let clock = layout.clock_index();
+        let with_clock = |x: &[f64], angle: f64| {
+            let mut x = x.to_vec();
+            (x[clock], x[clock + 1]) = libm::sincos(angle);
+            x
+        };
+        let mut plain_gap: f64 = 0.0;
+        for _ in 0..200 {
+            let angle = rng.random_range(0.01..PI - 0.01);
+            let x: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let sides_swapped: Vec<f64> = (0..n).map(|i| x[twin[i]]).collect();
+            let (first, second) = (with_clock(&x, angle), with_clock(&sides_swapped, angle + PI));
+            let targets =
+                |c: &BipedConfig, x: &[f64], net: &mut Network| NetworkController::new(net, c).targets(x, &robot);
+            let (a, b) = (targets(&mirrored, &first, &mut net), targets(&mirrored, &second, &mut net));
+            for k in 0..3 {
+                // What the right leg does in the first half, the left leg does in the second.
+                assert!((a[k] - b[3 + k]).abs() < 1e-9 && (a[3 + k] - b[k]).abs() < 1e-9, "{a:?} against {b:?}");
+            }
+            // In the first half the network reads the inputs as they are, at twice the clock.
+            let as_read = targets(&plain, &with_clock(&x, 2.0 * angle), &mut net);
+            assert!((0..OUTPUTS).all(|k| (a[k] - as_read[k]).abs() < 1e-9), "{a:?} against {as_read:?}");
+            let (c, d) = (targets(&plain, &first, &mut net), targets(&plain, &second, &mut net));
+            plain_gap = plain_gap.max((0..3).map(|k| (c[k] - d[3 + k]).abs()).fold(0.0, f64::max));
+        }
+        assert!(plain_gap > 0.05, "the same network unmirrored has no such symmetry: {plain_gap}");
     }
 
     #[test]
