@@ -26,9 +26,17 @@ fn shipped() -> Vec<(String, Experiment)> {
 fn every_shipped_experiment_parses_under_its_own_name() {
     let experiments = shipped();
     let stems: Vec<&str> = experiments.iter().map(|(s, _)| s.as_str()).collect();
-    for expected in
-        ["stand", "stand-robust", "walk", "walk-distance", "walk-noclock", "walk-reflex", "walk-robust", "xor"]
-    {
+    for expected in [
+        "stand",
+        "stand-robust",
+        "walk",
+        "walk-distance",
+        "walk-mirrored",
+        "walk-noclock",
+        "walk-reflex",
+        "walk-robust",
+        "xor",
+    ] {
         assert!(stems.contains(&expected), "{expected}.toml is shipped (found {stems:?})");
     }
     for (stem, e) in &experiments {
@@ -60,4 +68,20 @@ fn the_reflex_walker_is_walk_robust_with_the_law_under_its_network() {
     assert!(!reflex.placement_inputs);
     assert_eq!(shape, robust_shape);
     assert_eq!((reflex.perturbation, reflex.episode_seconds), (robust.perturbation, robust.episode_seconds));
+}
+
+#[test]
+fn the_mirrored_walker_is_the_reflex_walker_with_its_legs_trading_roles_at_each_landing() {
+    let experiments = shipped();
+    let config = |stem: &str| {
+        let (_, e) = experiments.iter().find(|(s, _)| s == stem).unwrap_or_else(|| panic!("{stem}.toml"));
+        (e.task.biped.clone().expect("a biped task"), e.shape())
+    };
+    let ((mirrored, shape), (reflex, reflex_shape)) = (config("walk-mirrored"), config("walk-reflex"));
+    assert!(mirrored.mirrored_legs && !reflex.mirrored_legs);
+    assert!(mirrored.gait_clock_hz > 0.0 && mirrored.gait_clock_reset, "the clock's halves, from each landing");
+    // Everything else is walk-reflex.toml's: the same network, reflex and conditions.
+    assert_eq!(shape, reflex_shape);
+    let unmirrored = neatwalk_shared::biped::BipedConfig { mirrored_legs: false, gait_clock_reset: false, ..mirrored };
+    assert_eq!(unmirrored, reflex);
 }
