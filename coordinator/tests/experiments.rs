@@ -1,6 +1,7 @@
 //! The experiment files the project ships parse, and are the experiments their names say.
 
 use neatwalk_coordinator::experiment::Experiment;
+use neatwalk_shared::biped::BipedConfig;
 use std::path::PathBuf;
 
 fn shipped() -> Vec<(String, Experiment)> {
@@ -20,6 +21,12 @@ fn shipped() -> Vec<(String, Experiment)> {
             (stem, experiment)
         })
         .collect()
+}
+
+/// The `[task]` of the shipped biped experiment `stem` and its network's shape.
+fn biped(experiments: &[(String, Experiment)], stem: &str) -> (BipedConfig, (u32, u32)) {
+    let (_, e) = experiments.iter().find(|(s, _)| s == stem).unwrap_or_else(|| panic!("{stem}.toml"));
+    (e.task.biped.clone().expect("a biped task"), e.shape())
 }
 
 #[test]
@@ -57,11 +64,8 @@ fn the_clock_free_walker_sees_no_clock() {
 #[test]
 fn the_reflex_walker_is_walk_robust_with_the_law_under_its_network() {
     let experiments = shipped();
-    let biped = |stem: &str| {
-        let (_, e) = experiments.iter().find(|(s, _)| s == stem).unwrap_or_else(|| panic!("{stem}.toml"));
-        (e.task.biped.clone().expect("a biped task"), e.shape())
-    };
-    let ((reflex, shape), (robust, robust_shape)) = (biped("walk-reflex"), biped("walk-robust"));
+    let ((reflex, shape), (robust, robust_shape)) =
+        (biped(&experiments, "walk-reflex"), biped(&experiments, "walk-robust"));
     assert_eq!((reflex.placement_lead_gain, reflex.placement_velocity_gain), (0.5, 0.2));
     assert_eq!((robust.placement_lead_gain, robust.placement_velocity_gain), (0.0, 0.0));
     // A reflex, not inputs: the network is walk-robust's.
@@ -73,15 +77,12 @@ fn the_reflex_walker_is_walk_robust_with_the_law_under_its_network() {
 #[test]
 fn the_mirrored_walker_is_the_reflex_walker_with_its_legs_trading_roles_at_each_landing() {
     let experiments = shipped();
-    let config = |stem: &str| {
-        let (_, e) = experiments.iter().find(|(s, _)| s == stem).unwrap_or_else(|| panic!("{stem}.toml"));
-        (e.task.biped.clone().expect("a biped task"), e.shape())
-    };
-    let ((mirrored, shape), (reflex, reflex_shape)) = (config("walk-mirrored"), config("walk-reflex"));
+    let ((mirrored, shape), (reflex, reflex_shape)) =
+        (biped(&experiments, "walk-mirrored"), biped(&experiments, "walk-reflex"));
     assert!(mirrored.mirrored_legs && !reflex.mirrored_legs);
     assert!(mirrored.gait_clock_hz > 0.0 && mirrored.gait_clock_reset, "the clock's halves, from each landing");
     // Everything else is walk-reflex.toml's: the same network, reflex and conditions.
     assert_eq!(shape, reflex_shape);
-    let unmirrored = neatwalk_shared::biped::BipedConfig { mirrored_legs: false, gait_clock_reset: false, ..mirrored };
+    let unmirrored = BipedConfig { mirrored_legs: false, gait_clock_reset: false, ..mirrored };
     assert_eq!(unmirrored, reflex);
 }
