@@ -255,6 +255,19 @@ pub struct BipedConfig {
     /// The velocity gain `c_v` (rad per m/s) of the foot-placement reflex; see
     /// [`BipedConfig::placement_lead_gain`].
     pub placement_velocity_gain: f64,
+    /// SIMBICON's torso control as a fixed reflex under the network: while a leg's foot
+    /// touches the ground, `torso_pitch_gain * pitch + torso_rate_gain * pitch_rate`
+    /// (rad; the torso's pitch in rad and its rate in rad/s, both positive leaning back)
+    /// is added to that leg's hip target (clamped to the hip's range). A standing leg's
+    /// hip is what turns the torso against the ground: a larger hip angle moves the leg
+    /// forward of the torso, so with the foot held it tips a torso that leans back
+    /// forwards again, and positive gains keep the torso upright whatever the network
+    /// asks of that hip. Both 0: off. Part of the task, like the placement reflex
+    /// (docs/DECISIONS.md).
+    pub torso_pitch_gain: f64,
+    /// The rate gain (rad per rad/s) of the torso reflex; see
+    /// [`BipedConfig::torso_pitch_gain`].
+    pub torso_rate_gain: f64,
     /// A mirrored controller: the network drives the legs by role, not by side, and the
     /// roles swap every half clock cycle, so whatever its right leg does in one half the
     /// left leg does in the next (an alternating gait by construction). In the first half
@@ -463,6 +476,8 @@ impl Default for BipedConfig {
             placement_inputs: false,
             placement_lead_gain: 0.0,
             placement_velocity_gain: 0.0,
+            torso_pitch_gain: 0.0,
+            torso_rate_gain: 0.0,
             mirrored_legs: false,
             stand: StandConfig::default(),
             walk: WalkConfig::default(),
@@ -635,6 +650,9 @@ impl BipedConfig {
             [(e.placement_lead_gain, "placement_lead_gain"), (e.placement_velocity_gain, "placement_velocity_gain")]
         {
             check((-5.0..=5.0).contains(&gain), key, "in [-5, 5] rad per m (or m/s)", gain.to_string())?;
+        }
+        for (gain, key) in [(e.torso_pitch_gain, "torso_pitch_gain"), (e.torso_rate_gain, "torso_rate_gain")] {
+            check((-5.0..=5.0).contains(&gain), key, "in [-5, 5] rad per rad (or rad/s)", gain.to_string())?;
         }
         check(
             (0.0..=10.0).contains(&e.target_smoothing),
@@ -845,6 +863,13 @@ mod tests {
         BipedConfig { mirrored_legs: true, gait_clock_hz: 1.5, ..BipedConfig::default() }.validate("task").unwrap();
         let e = BipedConfig { placement_lead_gain: -5.5, ..BipedConfig::default() }.validate("task").unwrap_err();
         assert_eq!(e.key, "task.placement_lead_gain");
+        let e = BipedConfig { torso_rate_gain: f64::NAN, ..BipedConfig::default() }.validate("task").unwrap_err();
+        assert_eq!(e.key, "task.torso_rate_gain");
+        let e = BipedConfig { torso_pitch_gain: 6.0, ..BipedConfig::default() }.validate("task").unwrap_err();
+        assert_eq!(
+            (e.key.as_str(), e.problem.as_str()),
+            ("task.torso_pitch_gain", "must be in [-5, 5] rad per rad (or rad/s), got 6")
+        );
         BipedConfig { placement_lead_gain: 0.5, placement_velocity_gain: -0.2, ..BipedConfig::default() }
             .validate("task")
             .unwrap();

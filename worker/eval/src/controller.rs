@@ -98,6 +98,35 @@ impl PlacementReflex {
     }
 }
 
+/// `[task] torso_pitch_gain` and `torso_rate_gain`: SIMBICON's torso control as a reflex
+/// under the network, which adds `k_p pitch + k_d pitch_rate` to a standing leg's hip
+/// target.
+#[derive(Debug, Clone, Copy)]
+pub struct TorsoReflex {
+    pitch_gain: f64,
+    rate_gain: f64,
+}
+
+impl TorsoReflex {
+    /// The reflex of `config`; `None` when both gains are 0.
+    pub fn new(config: &BipedConfig) -> Option<TorsoReflex> {
+        let (pitch_gain, rate_gain) = (config.torso_pitch_gain, config.torso_rate_gain);
+        (pitch_gain != 0.0 || rate_gain != 0.0).then_some(TorsoReflex { pitch_gain, rate_gain })
+    }
+
+    /// Moves each standing leg's hip target by the law, within the hip's range.
+    pub fn apply(&self, episode: &Episode<'_>, robot: &RobotModel, targets: &mut [f64; OUTPUTS]) {
+        let pitch = f64::from(episode.link_pose(0).pitch);
+        let correction = self.pitch_gain * pitch + self.rate_gain * f64::from(episode.torso_pitch_rate());
+        for (k, touches) in episode.foot_contacts().into_iter().enumerate() {
+            if touches {
+                let (hip, joint) = (3 * k, &robot.joints[3 * k]);
+                targets[hip] = (targets[hip] + correction).clamp(joint.lower, joint.upper);
+            }
+        }
+    }
+}
+
 /// The gait clock of one episode: its angle is `2 pi gait_clock_hz t`, or, with
 /// `[task] gait_clock_reset`, `2 pi (phase + gait_clock_hz (t - landed))` after the last
 /// landing at time `landed`, `phase` 0 for the right foot and 1/2 for the left.

@@ -2,7 +2,7 @@
 //! that fitness functions, metrics and replays read.
 
 use crate::conditions::{EpisodeConditions, Ground, SensorNoise};
-use crate::controller::{Controller, GaitClock, PlacementReflex, TargetSmoother, observe};
+use crate::controller::{Controller, GaitClock, PlacementReflex, TargetSmoother, TorsoReflex, observe};
 use crate::sim::{BipedSim, LinkPose};
 use neatwalk_shared::biped::MAX_INPUTS;
 use rand::{Rng, SeedableRng};
@@ -100,6 +100,7 @@ pub fn run_episode_in(
     let mut inputs = [0.0; MAX_INPUTS];
     let mut clock = GaitClock::new(config);
     let reflex = PlacementReflex::new(config);
+    let torso_reflex = TorsoReflex::new(config);
     let mut smoother = TargetSmoother::new(config, episode.joint_angles().map(f64::from));
     for step in 0..total_steps {
         if step % u64::from(config.control_every) == 0 {
@@ -109,6 +110,9 @@ pub fn run_episode_in(
             }
             let mut targets = controller.targets(&inputs[..n], robot);
             if let Some(reflex) = &reflex {
+                reflex.apply(&episode, robot, &mut targets);
+            }
+            if let Some(reflex) = &torso_reflex {
                 reflex.apply(&episode, robot, &mut targets);
             }
             if let Some(smoother) = &mut smoother {

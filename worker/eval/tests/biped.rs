@@ -470,9 +470,26 @@ fn the_placement_inputs_read_the_body_over_the_stance_foot_while_a_foot_swings()
     assert!(correlation > 0.9, "the body's velocity against its centre's motion: correlation {correlation}");
 }
 
+/// Drives a flailing robot for 600 control steps under `config`: each step, `adjust`
+/// gets the episode and the flailing targets and returns the targets to set.
+fn flail_with(
+    config: &BipedConfig,
+    mut adjust: impl FnMut(&neatwalk_eval::sim::Episode<'_>, &RobotModel, [f64; 6]) -> [f64; 6],
+) {
+    use neatwalk_eval::conditions::EpisodeConditions;
+    let s = sim(config.clone());
+    let robot = s.robot().clone();
+    let mut episode = s.episode(&EpisodeConditions::draw(config, robot.links.len(), 1));
+    let mut flail = RandomController::new(5, 24);
+    for _ in 0..600 {
+        let targets = adjust(&episode, &robot, flail.targets(&[], &robot));
+        episode.set_targets(&targets);
+        episode.step();
+    }
+}
+
 #[test]
 fn the_placement_reflex_moves_only_a_swinging_legs_hip_by_the_law() {
-    use neatwalk_eval::conditions::EpisodeConditions;
     use neatwalk_eval::controller::{PlacementReflex, swing_state};
     let config = BipedConfig {
         fall_height: 0.0,
@@ -482,16 +499,11 @@ fn the_placement_reflex_moves_only_a_swinging_legs_hip_by_the_law() {
     };
     assert!(PlacementReflex::new(&BipedConfig::default()).is_none(), "off by default");
     let reflex = PlacementReflex::new(&config).unwrap();
-    let s = sim(config.clone());
-    let robot = s.robot().clone();
-    let mut episode = s.episode(&EpisodeConditions::draw(&config, robot.links.len(), 1));
-    let mut flail = RandomController::new(5, 24);
     let (mut swung, mut stood) = (0, 0);
-    for _ in 0..600 {
-        let mut targets = flail.targets(&[], &robot);
-        let before = targets;
-        let swing = swing_state(&episode);
-        reflex.apply(&episode, &robot, &mut targets);
+    flail_with(&config, |episode, robot, before| {
+        let mut targets = before;
+        let swing = swing_state(episode);
+        reflex.apply(episode, robot, &mut targets);
         for (k, leg) in swing.iter().enumerate() {
             let hip = 3 * k;
             match leg {
@@ -508,13 +520,68 @@ fn the_placement_reflex_moves_only_a_swinging_legs_hip_by_the_law() {
             }
             assert_eq!(targets[hip + 1..hip + 3], before[hip + 1..hip + 3], "knees and ankles are the controller's");
         }
-        episode.set_targets(&targets);
-        episode.step();
-    }
+        targets
+    });
     assert!(swung > 50 && stood > 50, "swung {swung}, stood {stood}: the test exercised too little");
     // In an episode the reflex acts: the same flailing with it on goes elsewhere.
     let run = |c: BipedConfig| run_episode(&sim(c), &mut RandomController::new(5, 24), 1, EpisodeOptions::default());
     let base = BipedConfig { fall_height: 0.0, ..BipedConfig::default() };
     assert_eq!(hash(&run(base.clone())), hash(&run(BipedConfig { placement_lead_gain: 0.0, ..base.clone() })));
     assert_ne!(hash(&run(base)), hash(&run(config)));
+}
+
+#[test]
+fn the_torso_reflex_moves_only_a_standing_legs_hip_by_the_law() {
+    use neatwalk_eval::controller::TorsoReflex;
+    let config =
+        BipedConfig { fall_height: 0.0, torso_pitch_gain: 2.0, torso_rate_gain: 0.2, ..BipedConfig::default() };
+    assert!(TorsoReflex::new(&BipedConfig::default()).is_none(), "off by default");
+    let reflex = TorsoReflex::new(&config).unwrap();
+    let (mut moved, mut swung) = (0, 0);
+    flail_with(&config, |episode, robot, before| {
+        let mut targets = before;
+        let correction = 2.0 * f64::from(episode.link_pose(0).pitch) + 0.2 * f64::from(episode.torso_pitch_rate());
+        let contacts = episode.foot_contacts();
+        reflex.apply(episode, robot, &mut targets);
+        for (k, touches) in contacts.into_iter().enumerate() {
+            let hip = 3 * k;
+            if touches {
+                let j = &robot.joints[hip];
+                assert_eq!(targets[hip], (before[hip] + correction).clamp(j.lower, j.upper));
+                moved += usize::from(targets[hip] != before[hip]);
+            } else {
+                assert_eq!(targets[hip], before[hip], "a swinging leg's hip is the controller's");
+                swung += 1;
+            }
+            assert_eq!(targets[hip + 1..hip + 3], before[hip + 1..hip + 3], "knees and ankles are the controller's");
+        }
+        targets
+    });
+    assert!(moved > 50 && swung > 50, "moved {moved}, swung {swung}: the test exercised too little");
+    // The episode applies it: the same flailing with it on goes elsewhere.
+    let run = |c: BipedConfig| run_episode(&sim(c), &mut RandomController::new(5, 24), 1, EpisodeOptions::default());
+    assert_ne!(hash(&run(BipedConfig { fall_height: 0.0, ..BipedConfig::default() })), hash(&run(config)));
+}
+
+#[test]
+fn the_torso_reflex_straightens_a_pose_bent_at_the_hips() {
+    // Both hips held at 0.1 rad with the feet flat lean the torso forward, rocking about
+    // 0.18 rad on average; the reflex on the standing hips takes out about half of the bend
+    // at a gain of 1 (a proportional law leaves 1 / (1 + k) of it), and the robot still
+    // stands. The wrong sign bends it further and fells it. Gains of 2 and more make the
+    // held pose rock until it falls: the reflex is for gains below 1.
+    let run = |torso_pitch_gain: f64| {
+        let config =
+            BipedConfig { torso_pitch_gain, torso_rate_gain: 0.1 * torso_pitch_gain, ..BipedConfig::default() };
+        run_episode(&sim(config), &mut HoldController([0.1, 0.0, 0.0, 0.1, 0.0, 0.0]), 1, EpisodeOptions::default())
+    };
+    let lean = |t: &Trajectory| {
+        assert!(!t.fell, "fell");
+        let last = &t.records[t.records.len() - 240..];
+        last.iter().map(|r| r.pitch).sum::<f64>() / last.len() as f64
+    };
+    let (held, straightened) = (lean(&run(0.0)), lean(&run(1.0)));
+    assert!(held < -0.15, "the bent pose leans forward: pitch {held}");
+    assert!(straightened < 0.0 && straightened > 0.6 * held, "with the reflex: pitch {straightened} against {held}");
+    assert!(run(-1.0).fell, "the wrong sign stands");
 }
