@@ -428,11 +428,12 @@ pub struct PerturbationConfig {
     /// pushes reach `push_impulse + push_growth * t`. With it, the time a controller
     /// survives measures the largest push it withstands (a graded training signal).
     pub push_growth: f64,
-    /// Uneven ground: one continuous height field whose vertices, every `ground_segment`
+    /// Uneven ground: one continuous triangle mesh whose vertices, every `ground_segment`
     /// metres, have heights drawn uniformly in `[-ground_roughness, ground_roughness]`
-    /// (m; 0: the flat ground). The first 0.5 m ahead of the start are flat.
+    /// (m; 0: the flat ground), 3 m/s x max(episode, 40 s) ahead of the start and as far
+    /// behind it. From 1 m behind the start to 0.5 m ahead it is flat.
     pub ground_roughness: f64,
-    /// Distance between two height-field vertices (m).
+    /// Distance between two vertices of the uneven ground (m).
     pub ground_segment: f64,
     /// `[lo, hi]`: the friction of every contact is scaled by one factor drawn per episode
     /// in this range (`[1, 1]`: off).

@@ -7,7 +7,7 @@
 //! main stream (seeded with the episode seed itself, as they always were).
 //!
 //! The ground has one layout for every episode of up to [`SAME_GROUND_SECONDS`]: the same
-//! vertices and so the same height field, whatever the episode's length. So the first
+//! vertices and so the same mesh, whatever the episode's length. So the first
 //! seconds of a longer episode are the shorter episode with the same seed, step for step.
 
 use neatwalk_shared::biped::{BipedConfig, JOINT_NAMES};
@@ -21,13 +21,16 @@ const BODY_STREAM: u64 = 0x626f_6479_5f64_6f6d; // "body_dom"
 const NOISE_STREAM: u64 = 0x7365_6e73_6f72_735f; // "sensors_"
 /// Salt of the ground heights' stream.
 const GROUND_STREAM: u64 = 0x6772_6f75_6e64_5f7a; // "ground_z"
+/// Salt of the stream of the ground's heights behind the start.
+const GROUND_BACK_STREAM: u64 = 0x6772_6f75_6e64_5f62; // "ground_b"
 
 /// Episodes up to this long (s) all get a ground of the same layout. The ground must reach
-/// past the farthest a robot can go (3 m/s is taken as the bound); a height field built
-/// from more vertices places its vertices differently (parry scales them from its total
-/// length, in f32), and an evolved gait is sensitive enough to that rounding to fall on a
-/// longer episode's ground where it walked on the shorter one's (docs/RESULTS.md). 40 s
-/// keeps the field within +-61 m of its centre, where f32 steps by 4 micrometres.
+/// past the farthest a robot can go, forward and back (3 m/s is taken as the bound). The
+/// height field this ground was once built as placed its vertices from its total length
+/// (in f32), so a longer ground moved every vertex, and an evolved gait is sensitive
+/// enough to that rounding to fall on a longer episode's ground where it walked on the
+/// shorter one's (docs/RESULTS.md); the mesh keeps each vertex where the profile puts it,
+/// and one layout keeps the episodes of up to 40 s on the very same ground.
 pub const SAME_GROUND_SECONDS: f64 = 40.0;
 
 /// The ground of one episode.
@@ -37,7 +40,7 @@ pub enum Ground {
     #[default]
     Flat,
     /// One continuous, piecewise-linear ground: vertex `i` at `x = start_x + i * spacing`
-    /// has height `heights[i]` (m). Built as a single rapier height field with its
+    /// has height `heights[i]` (m). Built as a single triangle mesh with parry's
     /// internal-edge fix, so nothing catches on the joins between cells.
     Profile { start_x: f64, spacing: f64, heights: Vec<f64> },
 }
@@ -102,21 +105,37 @@ impl EpisodeConditions {
         let p = &config.perturbation;
         let mut c = EpisodeConditions::nominal(links);
         if p.ground_roughness > 0.0 {
-            // Vertices from 1 m behind the start to past the farthest a robot can go at
-            // 3 m/s, over at least SAME_GROUND_SECONDS; drawn in order along x, so a longer
-            // ground starts with a shorter one's heights.
-            let start_x = -1.0;
-            let length = 2.0 + 3.0 * config.episode_seconds.max(SAME_GROUND_SECONDS);
-            let n = (length / p.ground_segment).ceil() as usize + 1;
-            let mut rng = ChaCha8Rng::seed_from_u64(splitmix64(seed ^ GROUND_STREAM));
-            let heights = (0..n)
-                .map(|i| {
-                    let x = start_x + i as f64 * p.ground_segment;
-                    // Flat under the feet and for the first half metre.
-                    if x <= 0.5 + 1e-9 { 0.0 } else { rng.random_range(-p.ground_roughness..=p.ground_roughness) }
-                })
-                .collect();
-            c.ground = Ground::Profile { start_x, spacing: p.ground_segment, heights };
+            // The ground reaches as far behind the start as ahead: 3 m/s (the bound on
+            // how fast a robot goes) over at least SAME_GROUND_SECONDS, each way. A field
+            // that ended 1 m behind the start let a robot pushed back fall off its end:
+            // a held pose pushed at 30 N s fell 20 times in 100 on a field flat to a
+            // nanometre against 4 on the plane, and 5 with the field reaching back
+            // (docs/RESULTS.md, "The end of the ground").
+            let reach = 3.0 * config.episode_seconds.max(SAME_GROUND_SECONDS);
+            let spacing = p.ground_segment;
+            // Flat under the feet: from 1 m behind the start to half a metre ahead.
+            let (pad_back, pad_ahead) = (-1.0, 0.5 + 1e-9);
+            let behind = (reach / spacing).ceil() as usize;
+            let ahead = ((reach + 2.0) / spacing).ceil() as usize;
+            let rough = |stream: u64| {
+                let mut rng = ChaCha8Rng::seed_from_u64(splitmix64(seed ^ stream));
+                move |x: f64| {
+                    if (pad_back..=pad_ahead).contains(&x) {
+                        0.0
+                    } else {
+                        rng.random_range(-p.ground_roughness..=p.ground_roughness)
+                    }
+                }
+            };
+            // Each side drawn outward from the pad on its own stream, so a longer
+            // ground starts (from the pad outward) with a shorter one's heights.
+            let mut back = rough(GROUND_BACK_STREAM);
+            let mut heights: Vec<f64> = (1..=behind).map(|i| back(pad_back - i as f64 * spacing)).collect();
+            heights.reverse();
+            let mut ahead_height = rough(GROUND_STREAM);
+            heights.extend((0..=ahead).map(|i| ahead_height(pad_back + i as f64 * spacing)));
+            let start_x = pad_back - behind as f64 * spacing;
+            c.ground = Ground::Profile { start_x, spacing, heights };
         }
         let mut body = ChaCha8Rng::seed_from_u64(splitmix64(seed ^ BODY_STREAM));
         let draw = |[lo, hi]: [f64; 2], rng: &mut ChaCha8Rng| if lo < hi { rng.random_range(lo..=hi) } else { lo };
@@ -212,14 +231,22 @@ mod tests {
             let config = BipedConfig { episode_seconds: seconds, ..config.clone() };
             EpisodeConditions::draw(&config, 7, 9).ground
         };
-        // Up to SAME_GROUND_SECONDS: the very same ground, reaching 3 m/s x 40 s ahead.
+        // Up to SAME_GROUND_SECONDS: the very same ground, reaching 3 m/s x 40 s ahead
+        // and as far behind (a robot pushed back must not walk off its end).
         assert_eq!(ground(8.0), ground(20.0));
         assert_eq!(ground(8.0), ground(SAME_GROUND_SECONDS));
         let Ground::Profile { start_x, spacing, heights } = ground(8.0) else { panic!("uneven ground") };
         assert!(start_x + (heights.len() - 1) as f64 * spacing >= 3.0 * SAME_GROUND_SECONDS);
-        // Longer: more vertices, the shorter ground's heights first.
-        let Ground::Profile { heights: long, .. } = ground(100.0) else { panic!("uneven ground") };
-        assert!(long.len() > heights.len() && long[..heights.len()] == heights[..]);
+        assert!(start_x <= -3.0 * SAME_GROUND_SECONDS);
+        // Rough behind the start too, flat from 1 m behind it to half a metre ahead.
+        let behind = ((-1.0 - start_x) / spacing).round() as usize;
+        assert!(heights[..behind].iter().filter(|&&h| h != 0.0).count() > behind / 2);
+        assert!(heights[behind..behind + 4].iter().all(|&h| h == 0.0) && heights[behind + 4] != 0.0);
+        // Longer: more vertices each way, around the shorter ground's heights.
+        let Ground::Profile { start_x: long_start, heights: long, .. } = ground(100.0) else { panic!("uneven ground") };
+        let offset = ((start_x - long_start) / spacing).round() as usize;
+        assert!(offset > 0 && long.len() > heights.len() + offset);
+        assert_eq!(long[offset..offset + heights.len()], heights[..]);
     }
 
     #[test]

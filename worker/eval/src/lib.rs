@@ -8,7 +8,7 @@
 //! | [`robot`] | the robot model, read from a URDF |
 //! | [`sim`] | `BipedSim`: the robot in rapier3d, in the sagittal plane |
 //! | [`controller`] | the inputs (15 to 24: body, balance, foot placement, clock) and 6 outputs, the gait clock, the layers between a controller and the servos (the foot-placement reflex, target smoothing), and simple controllers |
-//! | [`conditions`] | what one episode draws from its seed: the ground (a continuous height field), friction, masses, servo strengths, start pose, sensor noise |
+//! | [`conditions`] | what one episode draws from its seed: the ground (one continuous triangle mesh), friction, masses, servo strengths, start pose, sensor noise |
 //! | [`episode`] | running an episode with perturbations, and its per-step record |
 //! | [`fitness`] | the stand, walk and walk-distance fitnesses and the episode metrics |
 //! | [`task`] | the biped tasks behind the shared `Task` trait |

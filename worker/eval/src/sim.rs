@@ -59,7 +59,7 @@ pub struct BipedSim {
     joint_handles: Vec<MultibodyJointHandle>,
     /// Collider of each foot (right, left).
     foot_colliders: [ColliderHandle; 2],
-    /// The ground's collider (a flat box, or an episode's height field).
+    /// The ground's collider (a flat box, or an episode's triangle mesh).
     ground_collider: ColliderHandle,
     /// The multibody joint from the fixed anchor to the torso (x, z and pitch free).
     root_joint: MultibodyJointHandle,
@@ -200,24 +200,32 @@ impl BipedSim {
     /// nothing, so a nominal episode is exactly the template.
     pub fn episode(&self, conditions: &EpisodeConditions) -> Episode<'_> {
         let mut world = self.template.clone();
-        if let Ground::Profile { start_x, spacing, heights } = &conditions.ground {
-            // The flat box becomes one continuous height field on the same ground body
-            // (handles unchanged). Parry's height field spans x in [-sx/2, sx/2] and
-            // z in [-sz/2, sz/2] with heights along y; a quarter turn about x puts its y
-            // on our z. Two rows (the robot is planar), lateral width as the box.
-            let n = heights.len();
-            let sx = (n - 1) as f64 * spacing;
-            let grid = Array2::from_fn(2, n, |_, j| heights[j] as f32);
-            let shape = SharedShape::heightfield_with_flags(
-                grid,
-                Vector::new(sx as f32, 1.0, 10.0),
-                HeightFieldFlags::FIX_INTERNAL_EDGES,
-            );
+        if let Ground::Profile { .. } = &conditions.ground {
+            // The flat box becomes one continuous triangle mesh on the same ground body
+            // (handles unchanged): two triangles a cell, lateral width as the box, with
+            // parry's internal-edge fix so nothing catches on the joins. A mesh rather
+            // than parry's height field: on the same profile a held pose pushed at 30 N s
+            // fell 19 times in 100 on the height field, 8 on the mesh, 4 on the plane
+            // (docs/RESULTS.md, "The end of the ground"); and a mesh keeps each vertex
+            // where the profile puts it, whatever the ground's length.
+            let vertices: Vec<Vector> = conditions
+                .ground
+                .vertices()
+                .iter()
+                .flat_map(|&(x, z)| [-5.0, 5.0].map(|y| Vector::new(x as f32, y, z as f32)))
+                .collect();
+            let cells = (vertices.len() / 2 - 1) as u32;
+            // Cell i spans vertices 2i, 2i+1 (at x_i) and 2i+2, 2i+3 (at x_i+1); both
+            // triangles wound to face up.
+            let triangles =
+                (0..cells).flat_map(|i| [[2 * i, 2 * i + 2, 2 * i + 3], [2 * i, 2 * i + 3, 2 * i + 1]]).collect();
+            let shape = SharedShape::trimesh_with_flags(vertices, triangles, TriMeshFlags::FIX_INTERNAL_EDGES)
+                .expect("a profile of two or more vertices is a valid mesh");
             let ground = &mut world.colliders[self.ground_collider];
             ground.set_shape(shape);
-            // The ground body sits at z = -0.5 (the box's centre).
-            ground.set_translation_wrt_parent(Vector::new((start_x + sx / 2.0) as f32, 0.0, 0.5));
-            ground.set_rotation_wrt_parent(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0));
+            // The ground body sits at z = -0.5 (the box's centre): the mesh in world
+            // coordinates.
+            ground.set_translation_wrt_parent(Vector::new(0.0, 0.0, 0.5));
         }
         if conditions.friction_scale != 1.0 {
             let mu = (self.config.friction * conditions.friction_scale) as f32;
@@ -482,9 +490,9 @@ mod tests {
 
     #[test]
     fn the_physical_ground_is_the_profile_that_replays_draw() {
-        // The height field is turned and shifted into place (parry's axes are not ours):
-        // rays cast down onto the collider must meet `Ground::height_at`, the profile that
-        // replays draw, at every x, between vertices too.
+        // Rays cast down onto the ground's collider must meet `Ground::height_at`, the
+        // profile that replays draw, at every x, between vertices too (the collider sits
+        // on the box's body, half a metre below its origin).
         let sim = BipedSim::new(RobotModel::builtin(), BipedConfig::default());
         let heights = (0..41).map(|i| if i < 4 { 0.0 } else { 0.02 * ((i * 7 % 5) as f64 - 2.0) }).collect();
         let ground = Ground::Profile { start_x: -1.0, spacing: 0.25, heights };

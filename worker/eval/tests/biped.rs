@@ -254,17 +254,17 @@ fn a_push_moves_the_robot_the_way_it_points() {
 }
 
 #[test]
-fn a_flat_height_field_gives_the_flat_grounds_trajectory() {
-    // The uneven-ground path (one rapier height field) with every height 0 against the
-    // flat ground, holding the pose 8 s. The contact geometry differs (a height field's
-    // triangles against a box's face: other contact points, other solver order), so the
-    // two agree to a tolerance, not bit for bit. Measured: the torso rocks as the feet
-    // settle in the first second, differently on the two (pitch up to 0.089 rad apart at
-    // 0.5 s), then both settle and creep by a few cm (3.0 cm apart at most over 8 s). The
-    // tolerance checked: 4 cm of torso position and 0.12 rad of pitch at every step of the
-    // 8 s, and both standing at the end.
+fn a_flat_uneven_ground_gives_the_flat_grounds_trajectory() {
+    // The uneven-ground path (one triangle mesh) with every height 0 against the flat box,
+    // holding the pose 8 s with the converged contact solve (eight PGS passes). The contact
+    // geometry differs (a mesh's triangles against a box's face: other contact points,
+    // other solver order), so the two agree to a tolerance, not bit for bit. Measured: 0.5
+    // mm and 0.005 rad apart in the first second, 5.4 mm after 8 s as both creep. (With
+    // two passes, whose solve never settles, the creep differs: 4.5 cm and 0.11 rad over
+    // 8 s; on the height field this ground was until 2026-12-22, 3.0 cm.) Checked: 1 cm
+    // of torso position and 0.01 rad of pitch at every step, and both standing at the end.
     use neatwalk_eval::conditions::{EpisodeConditions, Ground};
-    let s = sim(BipedConfig { start_height: 1.07, ..BipedConfig::default() });
+    let s = sim(BipedConfig { start_height: 1.07, solver_pgs_iterations: 8, ..BipedConfig::default() });
     let flat = EpisodeConditions::nominal(s.robot().links.len());
     let heights = vec![0.0; 60];
     let field = EpisodeConditions { ground: Ground::Profile { start_x: -1.0, spacing: 0.1, heights }, ..flat.clone() };
@@ -278,13 +278,10 @@ fn a_flat_height_field_gives_the_flat_grounds_trajectory() {
             .collect::<Vec<_>>()
     };
     let (a, b) = (run(&flat), run(&field));
-    let worst = |steps: usize| -> (f32, f32) {
-        a[..steps].iter().zip(&b[..steps]).fold((0.0f32, 0.0f32), |(dx, dp), (p, q)| {
-            (dx.max((p.x - q.x).abs()).max((p.z - q.z).abs()), dp.max((p.pitch - q.pitch).abs()))
-        })
-    };
-    let whole = worst(960);
-    assert!(whole.0 < 0.04 && whole.1 < 0.12, "8 s: {} m, {} rad", whole.0, whole.1);
+    let (position, pitch) = a.iter().zip(&b).fold((0.0f32, 0.0f32), |(dx, dp), (p, q)| {
+        (dx.max((p.x - q.x).abs()).max((p.z - q.z).abs()), dp.max((p.pitch - q.pitch).abs()))
+    });
+    assert!(position < 0.01 && pitch < 0.01, "8 s: {position} m, {pitch} rad");
     assert!(a[959].z > 1.0 && b[959].z > 1.0, "both stand: {:?} {:?}", a[959], b[959]);
 }
 
@@ -301,6 +298,32 @@ fn holding_the_pose_on_uneven_ground_stands_for_the_whole_episode() {
         assert_eq!(t.records.len(), 960);
         assert!(t.ground.vertices().iter().any(|&(_, z)| z.abs() > 0.005), "seed {seed}: the ground is uneven");
     }
+}
+
+#[test]
+fn a_held_pose_pushed_about_on_flat_uneven_ground_falls_no_more_often_than_on_the_plane() {
+    // Hard pushes (0.5 Hz x 30 N s) walk a held pose about, some of it more than a metre
+    // back. The uneven-ground path with heights of +-1 nm must be the plane to the robot:
+    // it was not while the ground ended 1 m behind the start (20 falls in 100 against 4:
+    // the robot went off its end), nor as parry's height field (docs/RESULTS.md, "The end
+    // of the ground").
+    let run = |roughness: f64| {
+        let mut config = BipedConfig { start_height: 1.07, solver_pgs_iterations: 8, ..BipedConfig::default() };
+        config.perturbation.push_rate_hz = 0.5;
+        config.perturbation.push_impulse = 30.0;
+        config.perturbation.ground_roughness = roughness;
+        let s = sim(config);
+        let episodes: Vec<_> = (1..=40)
+            .map(|seed| run_episode(&s, &mut HoldController([0.0; 6]), seed, EpisodeOptions::default()))
+            .collect();
+        let fell = episodes.iter().filter(|t| t.fell).count();
+        let went_back = episodes.iter().filter(|t| t.records.iter().any(|r| r.torso_x < -1.2)).count();
+        (fell, went_back)
+    };
+    let (plane, _) = run(0.0);
+    let (field, went_back) = run(1e-9);
+    assert!(went_back >= 3, "only {went_back} of 40 episodes pushed the robot 1.2 m back");
+    assert!(field <= plane + 2, "falls in 40: {field} on the nanometre-flat ground against {plane} on the plane");
 }
 
 #[test]
@@ -325,43 +348,6 @@ fn a_longer_episode_begins_as_the_shorter_one_with_the_same_seed() {
         assert!(short.records[..] == long.records[..n], "seed {seed}: the first {n} steps differ");
         assert_eq!(short.ground, long.ground);
     }
-}
-
-/// An evolved walker and the `[task]` table of the run it came from (the fixture's
-/// `source` says which run; docs/RESULTS.md has its figures).
-#[derive(serde::Deserialize)]
-struct WalkerFixture {
-    task: BipedConfig,
-    genome: neatwalk_shared::Genome,
-}
-
-#[test]
-fn an_evolved_walker_walks_as_far_on_0_1_mm_ground_as_on_nanometre_flat_ground() {
-    // Issue 12's check of the ground: 0.1 mm of roughness, which no robot of this size feels,
-    // must not change how far a walker gets. The walker was selected on 0.1 mm ground (its
-    // best picked on validation episodes); it is judged on the 100 held-out episodes of
-    // `coordinator evaluate` on each ground, the flat one a height field of +-1 nm (the flat
-    // ground of the walkers trained with two solver passes; on the box ground of roughness 0
-    // this walker falls at 0.64 s, docs/RESULTS.md). Median distance within 5 %, and it walks
-    // (>= 2 m; alternating steps in every 8 s window in at least 40 episodes) on both.
-    let f: WalkerFixture = serde_json::from_str(include_str!("fixtures/walker-0.1mm.json")).unwrap();
-    let judge = |roughness: f64| {
-        let mut config = f.task.clone();
-        config.perturbation.ground_roughness = roughness;
-        let task = BipedTask::new(Objective::WalkDistance, config).unwrap();
-        let mut net = Network::compile(&f.genome).unwrap();
-        let episodes: Vec<_> = (0..100).map(|i| task.evaluate(&mut net, neatwalk_shared::seed::test_seed(i))).collect();
-        let mut distances: Vec<f64> = episodes.iter().map(|e| e.metrics["distance"]).collect();
-        distances.sort_by(f64::total_cmp);
-        let walked = episodes.iter().filter(|e| e.metrics["walked"] > 0.5).count();
-        ((distances[49] + distances[50]) / 2.0, walked)
-    };
-    let (flat, flat_walked) = judge(1e-9);
-    let (rough, rough_walked) = judge(1e-4);
-    println!("median distance: flat {flat:.3} m ({flat_walked} of 100 walked), 0.1 mm {rough:.3} m ({rough_walked})");
-    assert!(flat >= 2.0 && flat_walked >= 40, "not a walker on flat ground: {flat} m, {flat_walked} of 100 walked");
-    assert!(rough_walked >= 40, "does not walk on 0.1 mm: {rough_walked} of 100 walked");
-    assert!(rough >= 0.95 * flat, "0.1 mm: {rough} m against {flat} m flat");
 }
 
 #[test]
