@@ -305,8 +305,7 @@ fn a_held_pose_pushed_about_on_flat_uneven_ground_falls_no_more_often_than_on_th
     // Hard pushes (0.5 Hz x 30 N s) walk a held pose about, some of it more than a metre
     // back. The uneven-ground path with heights of +-1 nm must be the plane to the robot:
     // it was not while the ground ended 1 m behind the start (20 falls in 100 against 4:
-    // the robot went off its end), nor as parry's height field (docs/RESULTS.md, "The end
-    // of the ground").
+    // the robot went off its end; docs/RESULTS.md, "The end of the ground").
     let run = |roughness: f64| {
         let mut config = BipedConfig { start_height: 1.07, solver_pgs_iterations: 8, ..BipedConfig::default() };
         config.perturbation.push_rate_hz = 0.5;
