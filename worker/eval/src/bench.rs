@@ -119,6 +119,16 @@ pub fn run(config: &BipedConfig, random_episodes: usize) -> serde_json::Value {
     let stood_60s = !stand.fell && last.torso_z > 0.9 && last.pitch.abs() < 0.2;
 
     let (ms_hold, us_hold, _) = time_episodes(&sim, 9, |_| Box::new(HoldController([0.0; 6])));
+    // What the robust experiments pay for an episode: their converged contact solve
+    // (eight PGS passes), on the plane and on +-1 cm ground (the triangle mesh), so the
+    // ground's own cost shows beside the solver's.
+    let converged = BipedConfig { solver_pgs_iterations: 8, ..config.clone() };
+    let mut uneven = converged.clone();
+    uneven.perturbation.ground_roughness = 0.01;
+    let (ms_hold_pgs8, _, _) =
+        time_episodes(&BipedSim::new(robot.clone(), converged), 9, |_| Box::new(HoldController([0.0; 6])));
+    let (ms_hold_pgs8_uneven, _, _) =
+        time_episodes(&BipedSim::new(robot.clone(), uneven), 9, |_| Box::new(HoldController([0.0; 6])));
     // Random targets redrawn every 0.2 s, and no early end on a fall: every episode
     // simulates the full 8 s, flailing on the ground included (the stress test).
     let hold_steps = ((0.2 * config.physics_hz) as u32).max(1);
@@ -182,6 +192,8 @@ pub fn run(config: &BipedConfig, random_episodes: usize) -> serde_json::Value {
     );
     println!("{:<28} {:>10} {:>12}", "controller", "us/step", "ms/episode");
     println!("{:<28} {:>10.2} {:>12.2}", "hold standing pose", us_hold, ms_hold);
+    println!("{:<28} {:>10} {:>12.2}", "hold, 8 PGS passes", "", ms_hold_pgs8);
+    println!("{:<28} {:>10} {:>12.2}", "hold, 8 passes, +-1 cm", "", ms_hold_pgs8_uneven);
     println!("{:<28} {:>10.2} {:>12.2}", "random targets", us_random, ms_random);
     println!("{:<28} {:>10.2} {:>12.2}", "network 15-6, 20 hidden", us_net, median(&net_ms));
     println!("network activation (15-6, 20 hidden, {} genes): {ns_per_activation:.1} ns", genome.enabled_count());
@@ -204,6 +216,8 @@ pub fn run(config: &BipedConfig, random_episodes: usize) -> serde_json::Value {
         "us_per_step_random": us_random,
         "us_per_step_network": us_net,
         "ms_per_episode_hold": ms_hold,
+        "ms_per_episode_hold_pgs8": ms_hold_pgs8,
+        "ms_per_episode_hold_pgs8_uneven": ms_hold_pgs8_uneven,
         "ms_per_episode_random": ms_random,
         "ms_per_episode_network": median(&net_ms),
         "stood_60s": stood_60s,

@@ -349,6 +349,45 @@ fn a_longer_episode_begins_as_the_shorter_one_with_the_same_seed() {
     }
 }
 
+/// An evolved walker and the `[task]` table of the run it came from (the fixture's
+/// `source` says which run; docs/RESULTS.md has its figures).
+#[derive(serde::Deserialize)]
+struct WalkerFixture {
+    task: BipedConfig,
+    genome: neatwalk_shared::Genome,
+}
+
+#[test]
+fn an_evolved_walker_walks_as_far_on_0_1_mm_ground_as_on_nanometre_flat_ground() {
+    // Issue 12's check of the ground: 0.1 mm of roughness, which no robot of this size feels,
+    // must not change how far a walker gets. The walker was trained on +-1 cm of the triangle
+    // mesh with pushes; here the pushes are off and it is judged on the 100 held-out episodes
+    // of `coordinator evaluate` (its own varied starts, 12 s) on each ground. "Flat" is the
+    // same mesh at +-1 nm, not the box of roughness 0: the check is about roughness, and the
+    // box is another contact (on it this walker falls in 40 of 100, docs/RESULTS.md). Median
+    // distance within 5 %, and it walks (>= 2 m; alternating steps in every 8 s window in at
+    // least 10 episodes) on both.
+    let f: WalkerFixture = serde_json::from_str(include_str!("fixtures/walker-0.1mm.json")).unwrap();
+    let judge = |roughness: f64| {
+        let mut config = f.task.clone();
+        config.perturbation.push_rate_hz = 0.0;
+        config.perturbation.ground_roughness = roughness;
+        let task = BipedTask::new(Objective::WalkDistance, config).unwrap();
+        let mut net = Network::compile(&f.genome).unwrap();
+        let episodes: Vec<_> = (0..100).map(|i| task.evaluate(&mut net, neatwalk_shared::seed::test_seed(i))).collect();
+        let mut distances: Vec<f64> = episodes.iter().map(|e| e.metrics["distance"]).collect();
+        distances.sort_by(f64::total_cmp);
+        let walked = episodes.iter().filter(|e| e.metrics["walked"] > 0.5).count();
+        ((distances[49] + distances[50]) / 2.0, walked)
+    };
+    let (flat, flat_walked) = judge(1e-9);
+    let (rough, rough_walked) = judge(1e-4);
+    println!("median distance: flat {flat:.3} m ({flat_walked} of 100 walked), 0.1 mm {rough:.3} m ({rough_walked})");
+    assert!(flat >= 2.0 && flat_walked >= 10, "not a walker on flat ground: {flat} m, {flat_walked} of 100 walked");
+    assert!(rough_walked >= 10, "does not walk on 0.1 mm: {rough_walked} of 100 walked");
+    assert!(rough >= 0.95 * flat, "0.1 mm: {rough} m against {flat} m flat");
+}
+
 #[test]
 fn smoothed_targets_turn_a_flailing_controller_into_smooth_joint_motion() {
     // Random targets across each joint's whole range, redrawn every 0.2 s: without the
