@@ -1,6 +1,6 @@
 //! The biped through the evaluation library's public API: standing, falling, determinism, ground.
 
-use neatwalk_eval::bench::evolved_sized_genome;
+use neatwalk_eval::bench::{evolved_sized_genome, median};
 use neatwalk_eval::controller::{Controller, HoldController, RandomController};
 use neatwalk_eval::episode::{EpisodeOptions, Trajectory, run_episode};
 use neatwalk_eval::robot::RobotModel;
@@ -375,10 +375,9 @@ fn an_evolved_walker_walks_as_far_on_0_1_mm_ground_as_on_nanometre_flat_ground()
         let task = BipedTask::new(Objective::WalkDistance, config).unwrap();
         let mut net = Network::compile(&f.genome).unwrap();
         let episodes: Vec<_> = (0..100).map(|i| task.evaluate(&mut net, neatwalk_shared::seed::test_seed(i))).collect();
-        let mut distances: Vec<f64> = episodes.iter().map(|e| e.metrics["distance"]).collect();
-        distances.sort_by(f64::total_cmp);
+        let distances: Vec<f64> = episodes.iter().map(|e| e.metrics["distance"]).collect();
         let walked = episodes.iter().filter(|e| e.metrics["walked"] > 0.5).count();
-        ((distances[49] + distances[50]) / 2.0, walked)
+        (median(&distances), walked)
     };
     let (flat, flat_walked) = judge(1e-9);
     let (rough, rough_walked) = judge(1e-4);
