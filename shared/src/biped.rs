@@ -245,16 +245,23 @@ pub struct BipedConfig {
     /// sums of tanh nodes hardly make (docs/DECISIONS.md).
     pub placement_inputs: bool,
     /// SIMBICON's foot-placement law as a fixed reflex under the network: while a leg's
-    /// foot is off the ground, `placement_lead_gain * d + placement_velocity_gain * v`
-    /// (rad) is added to that leg's hip target (clamped to the hip's range), `d` (m) and
-    /// `v` (m/s) as for [`BipedConfig::placement_inputs`]; a positive hip angle swings the
-    /// leg forward, so positive gains step further ahead of a body that leads or is fast.
+    /// foot is off the ground, `placement_lead_gain * d + placement_velocity_gain * (v -
+    /// placement_target_speed)` (rad) is added to that leg's hip target (clamped to the
+    /// hip's range), `d` (m) and `v` (m/s) as for [`BipedConfig::placement_inputs`]; a
+    /// positive hip angle swings the leg forward, so positive gains step further ahead of
+    /// a body that leads or is fast.
     /// Both 0: off. Part of the task, not of the network: an exported controller's
     /// caller applies it too (docs/DECISIONS.md).
     pub placement_lead_gain: f64,
     /// The velocity gain `c_v` (rad per m/s) of the foot-placement reflex; see
     /// [`BipedConfig::placement_lead_gain`].
     pub placement_velocity_gain: f64,
+    /// The forward speed (m/s) the foot-placement reflex steers to, Raibert's desired
+    /// velocity: slower than this, the swing foot lands further back, so the body tips
+    /// forward over it and speeds up; faster, further ahead. 0 (SIMBICON's law as
+    /// published): the reflex brakes any motion, and a walker must out-push it. Needs
+    /// `placement_velocity_gain` (docs/DECISIONS.md).
+    pub placement_target_speed: f64,
     /// SIMBICON's torso control as a fixed reflex under the network: while a leg's foot
     /// touches the ground, `torso_pitch_gain * pitch + torso_rate_gain * pitch_rate`
     /// (rad; the torso's pitch in rad and its rate in rad/s, both positive leaning back)
@@ -477,6 +484,7 @@ impl Default for BipedConfig {
             placement_inputs: false,
             placement_lead_gain: 0.0,
             placement_velocity_gain: 0.0,
+            placement_target_speed: 0.0,
             torso_pitch_gain: 0.0,
             torso_rate_gain: 0.0,
             mirrored_legs: false,
@@ -652,6 +660,18 @@ impl BipedConfig {
         {
             check((-5.0..=5.0).contains(&gain), key, "in [-5, 5] rad per m (or m/s)", gain.to_string())?;
         }
+        check(
+            (-2.0..=2.0).contains(&e.placement_target_speed),
+            "placement_target_speed",
+            "in [-2, 2] m/s",
+            e.placement_target_speed.to_string(),
+        )?;
+        check(
+            e.placement_target_speed == 0.0 || e.placement_velocity_gain != 0.0,
+            "placement_target_speed",
+            "0 while placement_velocity_gain is 0: the speed acts through that gain",
+            e.placement_target_speed.to_string(),
+        )?;
         for (gain, key) in [(e.torso_pitch_gain, "torso_pitch_gain"), (e.torso_rate_gain, "torso_rate_gain")] {
             check((-5.0..=5.0).contains(&gain), key, "in [-5, 5] rad per rad (or rad/s)", gain.to_string())?;
         }
@@ -874,6 +894,23 @@ mod tests {
         BipedConfig { placement_lead_gain: 0.5, placement_velocity_gain: -0.2, ..BipedConfig::default() }
             .validate("task")
             .unwrap();
+        let e = BipedConfig { placement_lead_gain: 0.5, placement_target_speed: 0.4, ..BipedConfig::default() }
+            .validate("task")
+            .unwrap_err();
+        assert_eq!(
+            (e.key.as_str(), e.problem.as_str()),
+            (
+                "task.placement_target_speed",
+                "must be 0 while placement_velocity_gain is 0: the speed acts through that gain, got 0.4"
+            )
+        );
+        let moving = BipedConfig { placement_velocity_gain: 0.2, ..BipedConfig::default() };
+        let e = BipedConfig { placement_target_speed: 2.5, ..moving.clone() }.validate("task").unwrap_err();
+        assert_eq!(
+            (e.key.as_str(), e.problem.as_str()),
+            ("task.placement_target_speed", "must be in [-2, 2] m/s, got 2.5")
+        );
+        BipedConfig { placement_target_speed: 0.4, ..moving }.validate("task").unwrap();
     }
 
     #[test]

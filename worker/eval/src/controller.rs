@@ -70,19 +70,22 @@ pub fn swing_state(episode: &Episode<'_>) -> [Option<(f64, f64)>; 2] {
     std::array::from_fn(|k| (!contacts[k]).then(|| (f64::from(com_vx), f64::from(com_x - feet[1 - k].x))))
 }
 
-/// `[task] placement_lead_gain` and `placement_velocity_gain`: the foot-placement reflex
-/// under the network, which adds `c_d d + c_v v` to a swinging leg's hip target.
+/// `[task] placement_lead_gain`, `placement_velocity_gain` and `placement_target_speed`:
+/// the foot-placement reflex under the network, which adds `c_d d + c_v (v - v_t)` to a
+/// swinging leg's hip target.
 #[derive(Debug, Clone, Copy)]
 pub struct PlacementReflex {
     lead_gain: f64,
     velocity_gain: f64,
+    target_speed: f64,
 }
 
 impl PlacementReflex {
     /// The reflex of `config`; `None` when both gains are 0.
     pub fn new(config: &BipedConfig) -> Option<PlacementReflex> {
         let (lead_gain, velocity_gain) = (config.placement_lead_gain, config.placement_velocity_gain);
-        (lead_gain != 0.0 || velocity_gain != 0.0).then_some(PlacementReflex { lead_gain, velocity_gain })
+        let target_speed = config.placement_target_speed;
+        (lead_gain != 0.0 || velocity_gain != 0.0).then_some(PlacementReflex { lead_gain, velocity_gain, target_speed })
     }
 
     /// Moves each swinging leg's hip target by the law, within the hip's range.
@@ -91,8 +94,8 @@ impl PlacementReflex {
             if let Some((v, d)) = swing {
                 // Joints run hip, knee, ankle per leg, right then left.
                 let (hip, joint) = (3 * k, &robot.joints[3 * k]);
-                targets[hip] =
-                    (targets[hip] + self.lead_gain * d + self.velocity_gain * v).clamp(joint.lower, joint.upper);
+                targets[hip] = (targets[hip] + self.lead_gain * d + self.velocity_gain * (v - self.target_speed))
+                    .clamp(joint.lower, joint.upper);
             }
         }
     }

@@ -518,6 +518,7 @@ fn the_placement_reflex_moves_only_a_swinging_legs_hip_by_the_law() {
         fall_height: 0.0,
         placement_lead_gain: 0.5,
         placement_velocity_gain: 0.3,
+        placement_target_speed: 0.4,
         ..BipedConfig::default()
     };
     assert!(PlacementReflex::new(&BipedConfig::default()).is_none(), "off by default");
@@ -532,7 +533,7 @@ fn the_placement_reflex_moves_only_a_swinging_legs_hip_by_the_law() {
             match leg {
                 Some((v, d)) => {
                     let j = &robot.joints[hip];
-                    let expected = (before[hip] + 0.5 * d + 0.3 * v).clamp(j.lower, j.upper);
+                    let expected = (before[hip] + 0.5 * d + 0.3 * (v - 0.4)).clamp(j.lower, j.upper);
                     assert_eq!(targets[hip], expected);
                     swung += usize::from(targets[hip] != before[hip]);
                 }
@@ -550,7 +551,9 @@ fn the_placement_reflex_moves_only_a_swinging_legs_hip_by_the_law() {
     let run = |c: BipedConfig| run_episode(&sim(c), &mut RandomController::new(5, 24), 1, EpisodeOptions::default());
     let base = BipedConfig { fall_height: 0.0, ..BipedConfig::default() };
     assert_eq!(hash(&run(base.clone())), hash(&run(BipedConfig { placement_lead_gain: 0.0, ..base.clone() })));
-    assert_ne!(hash(&run(base)), hash(&run(config)));
+    assert_ne!(hash(&run(base)), hash(&run(config.clone())));
+    // The target speed acts: without it the same gains go elsewhere again.
+    assert_ne!(hash(&run(config.clone())), hash(&run(BipedConfig { placement_target_speed: 0.0, ..config })));
 }
 
 #[test]
