@@ -118,17 +118,16 @@ pub fn run(config: &BipedConfig, random_episodes: usize) -> serde_json::Value {
     let last = stand.records.last().copied().unwrap_or_default();
     let stood_60s = !stand.fell && last.torso_z > 0.9 && last.pitch.abs() < 0.2;
 
-    let (ms_hold, us_hold, _) = time_episodes(&sim, 9, |_| Box::new(HoldController([0.0; 6])));
+    let time_hold = |sim: &BipedSim| time_episodes(sim, 9, |_| Box::new(HoldController([0.0; 6])));
+    let (ms_hold, us_hold, _) = time_hold(&sim);
     // What the robust experiments pay for an episode: their converged contact solve
     // (eight PGS passes), on the plane and on +-1 cm ground (the triangle mesh), so the
     // ground's own cost shows beside the solver's.
     let converged = BipedConfig { solver_pgs_iterations: 8, ..config.clone() };
     let mut uneven = converged.clone();
     uneven.perturbation.ground_roughness = 0.01;
-    let (ms_hold_pgs8, _, _) =
-        time_episodes(&BipedSim::new(robot.clone(), converged), 9, |_| Box::new(HoldController([0.0; 6])));
-    let (ms_hold_pgs8_uneven, _, _) =
-        time_episodes(&BipedSim::new(robot.clone(), uneven), 9, |_| Box::new(HoldController([0.0; 6])));
+    let (ms_hold_pgs8, _, _) = time_hold(&BipedSim::new(robot.clone(), converged));
+    let (ms_hold_pgs8_uneven, _, _) = time_hold(&BipedSim::new(robot.clone(), uneven));
     // Random targets redrawn every 0.2 s, and no early end on a fall: every episode
     // simulates the full 8 s, flailing on the ground included (the stress test).
     let hold_steps = ((0.2 * config.physics_hz) as u32).max(1);
