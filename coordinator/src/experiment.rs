@@ -22,6 +22,7 @@
 //! aggregate = "mean"      # mean, min or quantile (with quantile = q)
 //! seeds = "training"      # training, shared or held_out
 //! validation_episodes = 0 # pick the run's best on this many validation episodes
+//! validation_set = []     # ... under these task.KEY=VALUE conditions (default: the training ones)
 //! curriculum_generations = 0 # perturbations grow to full over this many generations
 //!
 //! [initial_population]   # optional: generation 0 from saved genomes instead of fresh ones
@@ -93,6 +94,14 @@ pub struct EvaluationSection {
     /// neither training nor held-out) and the one with the highest aggregate becomes the
     /// run's best (`best.json`, `network.svg`, the generalisation table).
     pub validation_episodes: u32,
+    /// The validation episodes' conditions: `task.KEY=VALUE` settings (TOML values, the
+    /// syntax of `coordinator evaluate --set`) applied to `[task]` for them alone, so the
+    /// run's best is picked on the conditions it is meant for (say, the target's longer
+    /// episodes from the nominal start) while it trains on others. Empty: the training
+    /// conditions. Refused without `validation_episodes`, and when a setting would change
+    /// the network's inputs or outputs.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub validation_set: Vec<String>,
     /// A curriculum (0: off): generation `g` trains on `[task.perturbation]` at strength
     /// `min(1, (g + 1) / curriculum_generations)` (`PerturbationConfig::scaled`), so the
     /// first generations meet weak pushes and nearly flat ground and the full ones arrive
@@ -130,6 +139,7 @@ impl Default for EvaluationSection {
             max_attempts: 3,
             episodes: 1,
             validation_episodes: 0,
+            validation_set: Vec::new(),
             curriculum_generations: 0,
             aggregate: Aggregate::Mean,
             quantile: 0.5,
@@ -152,6 +162,9 @@ pub struct Experiment {
     pub budget: Budget,
     pub neat: NeatConfig,
     pub task: TaskConfig,
+    /// The conditions of the validation episodes: [`Self::task`] with
+    /// `evaluation.validation_set` applied (the task itself when that is empty).
+    pub validation_task: TaskConfig,
     pub evaluation: EvaluationSection,
     /// Generation 0's genomes, when the run is seeded from a saved population.
     pub initial_population: Option<Vec<neatwalk_shared::Genome>>,
@@ -173,6 +186,21 @@ const TABLES: [&str; 6] = ["experiment", "budget", "neat", "task", "evaluation",
 /// An experiment (or sweep) file as a TOML table; a syntax error is an error of `(file)`.
 pub fn parse_table(text: &str) -> Result<toml::Table, ConfigError> {
     text.parse().map_err(|e: toml::de::Error| ConfigError::new("(file)", format!("not valid TOML: {}", e.message())))
+}
+
+/// Applies `KEY=VALUE` settings (TOML values, dotted keys) to a file's table; a setting
+/// that is not `KEY=VALUE` or whose value is not TOML is an error of `flag`.
+pub fn apply_settings(table: &mut toml::Table, settings: &[String], flag: &str) -> Result<(), ConfigError> {
+    for s in settings {
+        let (key, value) = s
+            .split_once('=')
+            .ok_or_else(|| ConfigError::new(flag, format!("expected KEY=VALUE, got {:?}", crate::rpc::clip(s, 80))))?;
+        let parsed: toml::Table = format!("v = {value}").parse().map_err(|e: toml::de::Error| {
+            ConfigError::new(flag, format!("{key}: {value:?} is not a TOML value: {}", e.message()))
+        })?;
+        crate::sweep::set_path(table, key.trim(), parsed["v"].clone())?;
+    }
+    Ok(())
 }
 
 /// Sets `[initial_population] genomes_json` of an experiment file to the genomes of a
@@ -239,6 +267,66 @@ fn section<T: serde::de::DeserializeOwned>(table: &toml::Table, key: &str) -> Re
         }
         Some(other) => Err(ConfigError::new(key, format!("must be a table, got {}", other.type_str()))),
     }
+}
+
+/// The task of a file's table: `[task]` for task `name`, built once so that an unknown
+/// task or an unreadable URDF is refused with its key.
+fn task_of(table: &toml::Table, name: &str, kind: TaskKind, neat: &NeatConfig) -> Result<TaskConfig, ConfigError> {
+    let biped: Option<BipedConfig> = section(table, "task")?;
+    let task = TaskConfig {
+        output_activation: neat.output_activation,
+        biped: if kind.is_biped() { Some(biped.unwrap_or_default()) } else { biped },
+    };
+    registry::build_task(name, &task).map_err(|e| match e.split_once(": ") {
+        Some((key, problem)) if key.starts_with('`') || key.starts_with("task") || key.starts_with("experiment") => {
+            ConfigError::new(key.trim_matches('`'), problem)
+        }
+        _ => ConfigError::new("task", e),
+    })?;
+    Ok(task)
+}
+
+/// The validation episodes' task: `[task]` with `evaluation.validation_set` applied. Every
+/// problem is an error of `evaluation.validation_set`, naming the setting's own key.
+fn validation_task_of(
+    table: &toml::Table,
+    name: &str,
+    kind: TaskKind,
+    neat: &NeatConfig,
+    evaluation: &EvaluationSection,
+    shape: (u32, u32),
+) -> Result<TaskConfig, ConfigError> {
+    const KEY: &str = "evaluation.validation_set";
+    if evaluation.validation_episodes == 0 {
+        return Err(ConfigError::new(KEY, "sets the validation episodes' conditions, but validation_episodes is 0"));
+    }
+    if !kind.is_biped() {
+        return Err(ConfigError::new(KEY, format!("changes `[task]`, which task {name:?} does not have")));
+    }
+    if let Some(s) = evaluation.validation_set.iter().find(|s| !s.trim_start().starts_with("task.")) {
+        return Err(ConfigError::new(
+            KEY,
+            format!("{:?}: only task.KEY=VALUE settings change the conditions", crate::rpc::clip(s, 80)),
+        ));
+    }
+    let within = |e: ConfigError| {
+        if e.key == KEY { e } else { ConfigError::new(KEY, format!("`{}`: {}", e.key, e.problem)) }
+    };
+    let mut changed = table.clone();
+    apply_settings(&mut changed, &evaluation.validation_set, KEY).map_err(within)?;
+    let task = task_of(&changed, name, kind, neat).map_err(within)?;
+    let changed_shape = registry::task_shape(name, &task).expect("the task was just built");
+    if changed_shape != shape {
+        return Err(ConfigError::new(
+            KEY,
+            format!(
+                "changes the network's inputs and outputs ({} and {} against {} and {}): \
+                 a validated genome must fit both",
+                changed_shape.0, changed_shape.1, shape.0, shape.1
+            ),
+        ));
+    }
+    Ok(task)
 }
 
 impl Experiment {
@@ -318,22 +406,15 @@ impl Experiment {
                 format!("unknown task {:?}; known: {}", experiment.task, TaskKind::known()),
             )
         })?;
-        let biped: Option<BipedConfig> = section(&table, "task")?;
         let is_biped = kind.is_biped();
-        let task = TaskConfig {
-            output_activation: neat.output_activation,
-            biped: if is_biped { Some(biped.unwrap_or_default()) } else { biped },
+        let task = task_of(&table, &experiment.task, kind, &neat)?;
+        let shape = registry::task_shape(&experiment.task, &task).expect("the task was just built");
+        neat.check_inputs(shape.0, "neat")?;
+        let validation_task = if evaluation.validation_set.is_empty() {
+            task.clone()
+        } else {
+            validation_task_of(&table, &experiment.task, kind, &neat, &evaluation, shape)?
         };
-        registry::build_task(&experiment.task, &task).map_err(|e| match e.split_once(": ") {
-            Some((key, problem))
-                if key.starts_with('`') || key.starts_with("task") || key.starts_with("experiment") =>
-            {
-                ConfigError::new(key.trim_matches('`'), problem)
-            }
-            _ => ConfigError::new("task", e),
-        })?;
-        let (inputs, _) = registry::task_shape(&experiment.task, &task).expect("the task was just built");
-        neat.check_inputs(inputs, "neat")?;
         if evaluation.curriculum_generations > 0 && !is_biped {
             return Err(ConfigError::new(
                 "evaluation.curriculum_generations",
@@ -352,6 +433,7 @@ impl Experiment {
             budget,
             neat,
             task,
+            validation_task,
             evaluation,
             initial_population: None,
             source: text.to_string(),
@@ -505,6 +587,47 @@ mod tests {
         assert!(err.problem.contains("xor"), "{}", err.problem);
         let err = Experiment::parse(&walk.replace("= 4", "= 2000000")).unwrap_err();
         assert_eq!(err.key, "evaluation.curriculum_generations");
+    }
+
+    #[test]
+    fn validation_episodes_may_have_conditions_of_their_own() {
+        let walk = "[experiment]\ntask = \"biped-walk-distance\"\nseed = 1\n[budget]\ngenerations = 10\n\
+                    [neat]\npreset = \"canonical\"\n[evaluation]\nvalidation_episodes = 5\n\
+                    [task]\nepisode_seconds = 8.0\n[task.perturbation]\nstart_pose = 0.01\n";
+        let e = Experiment::parse(walk).unwrap();
+        assert_eq!(e.validation_task, e.task, "no settings: the training conditions");
+        let with = |sets: &str| {
+            walk.replace("validation_episodes = 5\n", &format!("validation_episodes = 5\nvalidation_set = {sets}\n"))
+        };
+        let e =
+            Experiment::parse(&with(r#"["task.episode_seconds=20.0", "task.perturbation.start_pose = 0.0"]"#)).unwrap();
+        let (trained, validated) = (e.task.biped.clone().unwrap(), e.validation_task.biped.clone().unwrap());
+        assert_eq!((trained.episode_seconds, trained.perturbation.start_pose), (8.0, 0.01));
+        assert_eq!((validated.episode_seconds, validated.perturbation.start_pose), (20.0, 0.0));
+        assert_eq!(
+            BipedConfig { episode_seconds: 8.0, perturbation: trained.perturbation.clone(), ..validated },
+            trained
+        );
+        // Each problem is an error of the key, naming what is wrong.
+        let problem = |text: &str| {
+            let err = Experiment::parse(text).unwrap_err();
+            assert_eq!(err.key, "evaluation.validation_set", "{err}");
+            err.problem
+        };
+        assert!(problem(&with(r#"["task.kp=-1.0"]"#)).contains("task.kp"));
+        assert!(problem(&with(r#"["budget.generations=3"]"#)).contains("only task."));
+        assert!(problem(&with(r#"["task.episode_seconds"]"#)).contains("KEY=VALUE"));
+        assert!(problem(&with(r#"["task.balance_inputs=true"]"#)).contains("inputs and outputs"));
+        assert!(
+            problem(
+                &with(r#"["task.episode_seconds=20.0"]"#).replace("validation_episodes = 5", "validation_episodes = 0")
+            )
+            .contains("validation_episodes is 0")
+        );
+        assert!(
+            problem(&format!("{XOR}[evaluation]\nvalidation_episodes = 2\nvalidation_set = [\"task.kp=1.0\"]\n"))
+                .contains("xor")
+        );
     }
 
     #[test]

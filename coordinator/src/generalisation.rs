@@ -159,15 +159,7 @@ pub fn evaluation_experiment(
         return Err(ConfigError::new("--episodes", format!("must be in [1, {MAX_EPISODES}], got {episodes}")));
     }
     let mut table = crate::experiment::parse_table(source)?;
-    for s in sets {
-        let (key, value) = s.split_once('=').ok_or_else(|| {
-            ConfigError::new("--set", format!("expected KEY=VALUE, got {:?}", crate::rpc::clip(s, 80)))
-        })?;
-        let parsed: toml::Table = format!("v = {value}").parse().map_err(|e: toml::de::Error| {
-            ConfigError::new("--set", format!("{key}: {value:?} is not a TOML value: {}", e.message()))
-        })?;
-        crate::sweep::set_path(&mut table, key.trim(), parsed["v"].clone())?;
-    }
+    crate::experiment::apply_settings(&mut table, sets, "--set")?;
     table.remove("budget");
     table.remove("initial_population");
     let fixed = [

@@ -33,7 +33,8 @@ pub fn write(
         .into_iter()
         .find(|e| e.id == experiment_id)
         .with_context(|| format!("no experiment {experiment_id} in {}", data_dir.display()))?;
-    // Parsed once here; the validation, generalisation and gait episodes share one task.
+    // Parsed once here; the generalisation and gait episodes share one task (validation
+    // builds its own: it may have conditions of its own).
     let experiment = crate::experiment::Experiment::parse(&stored.source).map_err(|e| anyhow::anyhow!("{e}"))?;
     let task = biped_task(&experiment, &experiment.task)?;
     std::fs::create_dir_all(out.join("best"))?;
@@ -83,10 +84,7 @@ pub fn write(
         let genomes: Vec<_> = p.members().iter().map(|m| &m.genome).collect();
         std::fs::write(out.join("population-final.json"), serde_json::to_string(&genomes)?)?;
     }
-    let validation = match &task {
-        Some(task) => validate(&experiment, task, &generations)?,
-        None => None,
-    };
+    let validation = validate(&experiment, &generations)?;
     if let Some(v) = &validation {
         std::fs::write(out.join("validation.json"), serde_json::to_string_pretty(v)?)?;
         best_overall = generations.iter().map(|(_, b)| b).find(|b| b.generation == v.chosen_generation);
@@ -155,6 +153,10 @@ pub struct ValidationRow {
     pub validation_fitness: f64,
     /// Share of the validation episodes that fell.
     pub fell: f64,
+    /// Median distance walked over the validation episodes (m).
+    pub distance_median: f64,
+    /// Share of the validation episodes that met the walking criterion.
+    pub walked: f64,
 }
 
 /// The biped task of `config`, one of a biped experiment's (its own, built once for every
@@ -170,35 +172,43 @@ fn biped_task(
     Ok(Some(neatwalk_eval::task::BipedTask::new(objective, config.biped.clone().unwrap_or_default())?))
 }
 
-/// With `[evaluation] validation_episodes = V > 0`: each generation's best on V validation
-/// episodes (`seed::validation_seed`) of the experiment's biped `task`, the highest
-/// aggregate chosen. A genome kept unchanged over generations is run once.
+/// With `[evaluation] validation_episodes = V > 0` and a biped task: each generation's best
+/// on V validation episodes (`seed::validation_seed`) under the experiment's
+/// `validation_task` conditions, the highest aggregate chosen. A genome kept unchanged over
+/// generations is run once.
 pub fn validate(
     experiment: &crate::experiment::Experiment,
-    task: &neatwalk_eval::task::BipedTask,
     generations: &[(GenerationRecord, BestRecord)],
 ) -> anyhow::Result<Option<Validation>> {
     let episodes = experiment.evaluation.validation_episodes;
     if episodes == 0 || generations.is_empty() {
         return Ok(None);
     }
+    let Some(task) = biped_task(experiment, &experiment.validation_task)? else { return Ok(None) };
     let seeds: Vec<u64> = (0..u64::from(episodes))
         .map(|k| neatwalk_shared::seed::validation_seed(experiment.experiment.seed, k))
         .collect();
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let mut seen: std::collections::HashMap<String, (f64, f64)> = std::collections::HashMap::new();
+    // (validation fitness, fell, distance median, walked) of each genome run.
+    let mut seen: std::collections::HashMap<String, [f64; 4]> = std::collections::HashMap::new();
     let mut rows = Vec::with_capacity(generations.len());
     for (record, best) in generations {
         let key = serde_json::to_string(&best.genome)?;
-        let (validation_fitness, fell) = match seen.get(&key) {
+        let [validation_fitness, fell, distance_median, walked] = match seen.get(&key) {
             Some(&scored) => scored,
             None => {
-                let runs = crate::local::evaluate_episodes(task, &best.genome, &seeds, threads)
+                let runs = crate::local::evaluate_episodes(&task, &best.genome, &seeds, threads)
                     .with_context(|| format!("generation {}'s best genome", record.generation))?;
                 let e = &experiment.evaluation;
                 let fitness = crate::episodes::aggregate(&runs, e.aggregate, e.quantile, false).fitness;
-                let fell = crate::generalisation::summarise(&runs).fell as f64 / runs.len() as f64;
-                *seen.entry(key).or_insert((fitness, fell))
+                let summary = crate::generalisation::summarise(&runs);
+                let share = |n: usize| n as f64 / runs.len() as f64;
+                *seen.entry(key).or_insert([
+                    fitness,
+                    share(summary.fell),
+                    summary.distance_median,
+                    share(summary.walked),
+                ])
             }
         };
         rows.push(ValidationRow {
@@ -207,6 +217,8 @@ pub fn validate(
             training_fitness: best.fitness,
             validation_fitness,
             fell,
+            distance_median,
+            walked,
         });
     }
     let chosen = rows.iter().fold(&rows[0], |b, r| if r.validation_fitness > b.validation_fitness { r } else { b });
@@ -547,6 +559,49 @@ mod tests {
         assert_eq!(base64(b"fo"), "Zm8=");
         assert_eq!(base64(b"foo"), "Zm9v");
         assert_eq!(base64(b"foobar"), "Zm9vYmFy");
+    }
+
+    #[test]
+    fn validation_runs_under_its_own_conditions() {
+        let stand = "[experiment]\ntask = \"biped-stand\"\nseed = 2\n[budget]\ngenerations = 2\n\
+                     [neat]\npreset = \"reference\"\n[evaluation]\nvalidation_episodes = 3\n\
+                     [task]\nepisode_seconds = 2.0\nstart_height = 1.07\n";
+        // No connection: every output is 0, which holds the standing pose; generation 1
+        // keeps the genome, so it is run once and scored the same.
+        let hold = neatwalk_shared::Genome::empty(15, 6, neatwalk_shared::Activation::TwoTanh);
+        let generations: Vec<(GenerationRecord, BestRecord)> = (0..2)
+            .map(|generation| {
+                let record = GenerationRecord { generation, ..GenerationRecord::default() };
+                let best = BestRecord {
+                    experiment_id: "exp-0001".into(),
+                    task: "biped-stand".into(),
+                    generation,
+                    genome_id: 0,
+                    fitness: 1.0,
+                    metrics: Default::default(),
+                    genome: hold.clone(),
+                    episodes: Vec::new(),
+                };
+                (record, best)
+            })
+            .collect();
+        let run = |text: &str| {
+            let e = crate::experiment::Experiment::parse(text).unwrap();
+            validate(&e, &generations).unwrap().unwrap()
+        };
+        let own = run(stand);
+        assert_eq!(own.rows.iter().map(|r| r.fell).collect::<Vec<_>>(), [0.0, 0.0], "it stands");
+        assert_eq!(own.rows[0].validation_fitness, own.rows[1].validation_fitness);
+        // Servos without strength, for validation alone: it falls in every episode.
+        let limp = run(&stand.replace(
+            "validation_episodes = 3\n",
+            "validation_episodes = 3\nvalidation_set = [\"task.kp=0.001\", \"task.kd=0.0\"]\n",
+        ));
+        assert_eq!(limp.rows.iter().map(|r| r.fell).collect::<Vec<_>>(), [1.0, 1.0]);
+        assert_eq!((own.rows[0].walked, limp.rows[0].walked), (0.0, 0.0), "standing is no walk");
+        assert!(own.rows[0].distance_median.abs() < 0.05, "{}", own.rows[0].distance_median);
+        assert!(limp.rows[0].validation_fitness < own.rows[0].validation_fitness);
+        assert_eq!((limp.episodes, limp.chosen_generation), (3, 0), "the earliest on a tie");
     }
 
     #[test]
