@@ -314,6 +314,12 @@ fn validation_task_of(
     };
     let mut changed = table.clone();
     apply_settings(&mut changed, &evaluation.validation_set, KEY).map_err(within)?;
+    // The robot is not a condition, and a coordinator must not open a path a client names
+    // after its URDF was inlined (`with_urdf_inlined`): compared before anything is read.
+    let robot = |t: &toml::Table, key: &str| t.get("task").and_then(|task| task.get(key)).cloned();
+    if ["urdf", "urdf_text"].iter().any(|key| robot(&changed, key) != robot(table, key)) {
+        return Err(ConfigError::new(KEY, "changes the robot (task.urdf, task.urdf_text), which is not a condition"));
+    }
     let task = task_of(&changed, name, kind, neat).map_err(within)?;
     let changed_shape = registry::task_shape(name, &task).expect("the task was just built");
     if changed_shape != shape {
@@ -618,6 +624,7 @@ mod tests {
         assert!(problem(&with(r#"["budget.generations=3"]"#)).contains("only task."));
         assert!(problem(&with(r#"["task.episode_seconds"]"#)).contains("KEY=VALUE"));
         assert!(problem(&with(r#"["task.balance_inputs=true"]"#)).contains("inputs and outputs"));
+        assert!(problem(&with(r#"["task.urdf='/dev/zero'"]"#)).contains("robot"));
         assert!(
             problem(
                 &with(r#"["task.episode_seconds=20.0"]"#).replace("validation_episodes = 5", "validation_episodes = 0")

@@ -189,36 +189,30 @@ pub fn validate(
         .map(|k| neatwalk_shared::seed::validation_seed(experiment.experiment.seed, k))
         .collect();
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    // (validation fitness, fell, distance median, walked) of each genome run.
-    let mut seen: std::collections::HashMap<String, [f64; 4]> = std::collections::HashMap::new();
+    // The validation fitness and summary of each genome run.
+    let mut seen: std::collections::HashMap<String, (f64, Summary)> = std::collections::HashMap::new();
     let mut rows = Vec::with_capacity(generations.len());
     for (record, best) in generations {
         let key = serde_json::to_string(&best.genome)?;
-        let [validation_fitness, fell, distance_median, walked] = match seen.get(&key) {
-            Some(&scored) => scored,
+        let (validation_fitness, summary) = match seen.get(&key) {
+            Some(scored) => scored.clone(),
             None => {
                 let runs = crate::local::evaluate_episodes(&task, &best.genome, &seeds, threads)
                     .with_context(|| format!("generation {}'s best genome", record.generation))?;
                 let e = &experiment.evaluation;
                 let fitness = crate::episodes::aggregate(&runs, e.aggregate, e.quantile, false).fitness;
-                let summary = crate::generalisation::summarise(&runs);
-                let share = |n: usize| n as f64 / runs.len() as f64;
-                *seen.entry(key).or_insert([
-                    fitness,
-                    share(summary.fell),
-                    summary.distance_median,
-                    share(summary.walked),
-                ])
+                seen.entry(key).or_insert((fitness, crate::generalisation::summarise(&runs))).clone()
             }
         };
+        let share = |n: usize| n as f64 / summary.episodes as f64;
         rows.push(ValidationRow {
             generation: record.generation,
             genome_id: best.genome_id,
             training_fitness: best.fitness,
             validation_fitness,
-            fell,
-            distance_median,
-            walked,
+            fell: share(summary.fell),
+            distance_median: summary.distance_median,
+            walked: share(summary.walked),
         });
     }
     let chosen = rows.iter().fold(&rows[0], |b, r| if r.validation_fitness > b.validation_fitness { r } else { b });
