@@ -10,9 +10,9 @@
 //! ```
 //!
 //! Each variant is the file without `[sweep]`, with its values set and its seed, named
-//! `key=value,...` (the last segment of each key, keys in alphabetical order); it is
-//! validated like any experiment,
-//! so a bad key or value is refused before anything runs.
+//! `key=value,...` (the last segment of each key, keys in alphabetical order; see
+//! `name_of` for how a value is written); it is validated like any experiment, so a bad
+//! key or value is refused before anything runs.
 
 use crate::experiment::{Experiment, parse_table};
 use neatwalk_neat::ConfigError;
@@ -133,7 +133,7 @@ pub fn expand(source: &str) -> Result<Vec<Variant>, ConfigError> {
         for ((path, values), &pick) in grid.iter().zip(&picks) {
             set_path(&mut t, path, values[pick].clone())?;
             let short = path.rsplit('.').next().unwrap_or(path);
-            names.push(format!("{short}={}", values[pick]).replace('"', ""));
+            names.push(format!("{short}={}", name_of(&values[pick])));
         }
         let setting = if names.is_empty() { "base".to_string() } else { names.join(",") };
         for k in 0..seeds {
@@ -150,6 +150,19 @@ pub fn expand(source: &str) -> Result<Vec<Variant>, ConfigError> {
         }
     }
     Ok(variants)
+}
+
+/// A value as it stands in a setting's name, which is also a folder's name: a string
+/// without its quotes, a list as its items joined by `+`, and every character outside
+/// `[A-Za-z0-9._=+-]` as `_`. So no value makes a path of its own (`/`) or a name that a
+/// shell must quote.
+fn name_of(value: &toml::Value) -> String {
+    let raw = match value {
+        toml::Value::String(s) => s.clone(),
+        toml::Value::Array(items) => items.iter().map(name_of).collect::<Vec<_>>().join("+"),
+        other => other.to_string(),
+    };
+    raw.chars().map(|c| if c.is_ascii_alphanumeric() || "._=+-".contains(c) { c } else { '_' }).collect()
 }
 
 /// The table `coordinator sweep` prints: per variant its best fitness, then per setting
@@ -238,6 +251,15 @@ mod tests {
             seeds.iter().map(|v| (v.setting.as_str(), v.seed)).collect::<Vec<_>>(),
             [("base", 10), ("base", 11), ("base", 12)]
         );
+        // A list is named by its items, and nothing in a value makes a path of its own.
+        assert_eq!(
+            name_of(&toml::Value::Array(vec!["task.kp=1.5".into(), "task.kd=0.1".into()])),
+            "task.kp=1.5+task.kd=0.1"
+        );
+        assert_eq!(name_of(&toml::Value::Float(-0.5)), "-0.5");
+        let hostile = expand(&with_values(BASE, r#"experiment.name="../../x [y]""#).unwrap()).unwrap();
+        assert_eq!(hostile[0].setting, "name=.._.._x__y_");
+        assert!(hostile[0].dir().components().all(|c| matches!(c, std::path::Component::Normal(_))));
         // And a sweep file is not an experiment.
         assert_eq!(Experiment::parse(&format!("{BASE}[sweep]\nseeds = 2\n")).unwrap_err().key, "sweep");
     }
