@@ -14,7 +14,7 @@
 //! `name_of` for how a value is written); it is validated like any experiment, so a bad
 //! key or value is refused before anything runs.
 
-use crate::experiment::{Experiment, parse_table};
+use crate::experiment::{Experiment, MAX_NAME_BYTES, parse_table};
 use neatwalk_neat::ConfigError;
 
 /// One experiment of a sweep.
@@ -140,8 +140,8 @@ pub fn expand(source: &str) -> Result<Vec<Variant>, ConfigError> {
             let mut v = t.clone();
             set_path(&mut v, "experiment.seed", toml::Value::Integer((base_seed + k) as i64))?;
             if let Some(toml::Value::Table(e)) = v.get_mut("experiment") {
-                let name = e.get("name").and_then(toml::Value::as_str).unwrap_or("sweep").to_string();
-                e.insert("name".into(), toml::Value::String(format!("{name} {setting} seed {}", base_seed + k)));
+                let name = e.get("name").and_then(toml::Value::as_str).unwrap_or("sweep");
+                e.insert("name".into(), toml::Value::String(variant_name(name, &setting, base_seed + k)));
             }
             let source = toml::to_string(&v).expect("a TOML table serialises");
             Experiment::parse(&source)
@@ -150,6 +150,20 @@ pub fn expand(source: &str) -> Result<Vec<Variant>, ConfigError> {
         }
     }
     Ok(variants)
+}
+
+/// `name setting seed N`, the setting cut short (at a character) where the whole would be
+/// longer than an experiment name may be: a grid of long values must not make every
+/// variant refused for a name the user never wrote. A name too long by itself is left
+/// whole, for the user's file to be refused with its own key.
+fn variant_name(name: &str, setting: &str, seed: u64) -> String {
+    let suffix = format!(" seed {seed}");
+    let room = MAX_NAME_BYTES.saturating_sub(name.len() + 1 + suffix.len());
+    let mut cut = setting.len().min(room);
+    while !setting.is_char_boundary(cut) {
+        cut -= 1;
+    }
+    format!("{name} {}{suffix}", &setting[..cut])
 }
 
 /// A value as it stands in a setting's name, which is also a folder's name: a string
@@ -260,6 +274,11 @@ mod tests {
         let hostile = expand(&with_values(BASE, r#"experiment.name="../../x [y]""#).unwrap()).unwrap();
         assert_eq!(hostile[0].setting, "name=.._.._x__y_");
         assert!(hostile[0].dir().components().all(|c| matches!(c, std::path::Component::Normal(_))));
+        // Long values are cut from the name (at a character), not refused for it.
+        let cut = variant_name("s", &"x".repeat(300), 10);
+        assert!(cut.len() == MAX_NAME_BYTES && cut.starts_with("s xxx") && cut.ends_with("x seed 10"));
+        assert_eq!(variant_name("n", &"é".repeat(150), 1).len(), MAX_NAME_BYTES - 1);
+        assert_eq!(variant_name("s", "max_offspring=5", 10), "s max_offspring=5 seed 10");
         // And a sweep file is not an experiment.
         assert_eq!(Experiment::parse(&format!("{BASE}[sweep]\nseeds = 2\n")).unwrap_err().key, "sweep");
     }
