@@ -121,6 +121,7 @@ pub fn expand(source: &str) -> Result<Vec<Variant>, ConfigError> {
         ));
     }
     let mut variants = Vec::new();
+    let mut folders = std::collections::HashSet::new();
     for c in 0..combinations {
         let mut t = table.clone();
         let mut names = Vec::new();
@@ -136,6 +137,12 @@ pub fn expand(source: &str) -> Result<Vec<Variant>, ConfigError> {
             names.push(format!("{short}={}", name_of(&values[pick])));
         }
         let setting = if names.is_empty() { "base".to_string() } else { names.join(",") };
+        if !folders.insert(setting.clone()) {
+            return Err(ConfigError::new(
+                "sweep.values",
+                format!("two settings have the folder name {setting:?}: give values that differ in A-Za-z0-9._=+-"),
+            ));
+        }
         for k in 0..seeds {
             let mut v = t.clone();
             set_path(&mut v, "experiment.seed", toml::Value::Integer((base_seed + k) as i64))?;
@@ -274,6 +281,9 @@ mod tests {
         let hostile = expand(&with_values(BASE, r#"experiment.name="../../x [y]""#).unwrap()).unwrap();
         assert_eq!(hostile[0].setting, "name=.._.._x__y_");
         assert!(hostile[0].dir().components().all(|c| matches!(c, std::path::Component::Normal(_))));
+        // Two values that would share a folder are refused, not run over each other.
+        let same = with_values(BASE, r#"experiment.name="a b", "a/b""#).unwrap();
+        assert_eq!(expand(&same).unwrap_err().key, "sweep.values");
         // Long values are cut from the name (at a character), not refused for it.
         let cut = variant_name("s", &"x".repeat(300), 10);
         assert!(cut.len() == MAX_NAME_BYTES && cut.starts_with("s xxx") && cut.ends_with("x seed 10"));
