@@ -11,7 +11,7 @@
 //!
 //! Each variant is the file without `[sweep]`, with its values set and its seed, named
 //! `key=value,...` (the last segment of each key, keys in alphabetical order; see
-//! `name_of` for how a value is written); it is validated like any experiment, so a bad
+//! `name_of` and `folder_safe` for how it is written); it is validated like any experiment, so a bad
 //! key or value is refused before anything runs.
 
 use crate::experiment::{Experiment, MAX_NAME_BYTES, parse_table};
@@ -136,11 +136,11 @@ pub fn expand(source: &str) -> Result<Vec<Variant>, ConfigError> {
             let short = path.rsplit('.').next().unwrap_or(path);
             names.push(format!("{short}={}", name_of(&values[pick])));
         }
-        let setting = if names.is_empty() { "base".to_string() } else { names.join(",") };
+        let setting = if names.is_empty() { "base".to_string() } else { folder_safe(&names.join(",")) };
         if !folders.insert(setting.clone()) {
             return Err(ConfigError::new(
                 "sweep.values",
-                format!("two settings have the folder name {setting:?}: give values that differ in A-Za-z0-9._=+-"),
+                format!("two settings have the folder name {setting:?}: give values that differ in A-Za-z0-9._=+,-"),
             ));
         }
         for k in 0..seeds {
@@ -173,17 +173,21 @@ fn variant_name(name: &str, setting: &str, seed: u64) -> String {
     format!("{name} {}{suffix}", &setting[..cut])
 }
 
-/// A value as it stands in a setting's name, which is also a folder's name: a string
-/// without its quotes, a list as its items joined by `+`, and every character outside
-/// `[A-Za-z0-9._=+-]` as `_`. So no value makes a path of its own (`/`) or a name that a
-/// shell must quote.
+/// A value as it stands in a setting's name: a string without its quotes, a list as its
+/// items joined by `+`.
 fn name_of(value: &toml::Value) -> String {
-    let raw = match value {
+    match value {
         toml::Value::String(s) => s.clone(),
         toml::Value::Array(items) => items.iter().map(name_of).collect::<Vec<_>>().join("+"),
         other => other.to_string(),
-    };
-    raw.chars().map(|c| if c.is_ascii_alphanumeric() || "._=+-".contains(c) { c } else { '_' }).collect()
+    }
+}
+
+/// A setting's name made a folder's name: every character outside `[A-Za-z0-9._=+,-]` as
+/// `_`, keys and values alike, so nothing in a sweep makes a path of its own (`/`) or a
+/// name that a shell must quote.
+fn folder_safe(setting: &str) -> String {
+    setting.chars().map(|c| if c.is_ascii_alphanumeric() || "._=+,-".contains(c) { c } else { '_' }).collect()
 }
 
 /// The table `coordinator sweep` prints: per variant its best fitness, then per setting
@@ -281,6 +285,7 @@ mod tests {
         let hostile = expand(&with_values(BASE, r#"experiment.name="../../x [y]""#).unwrap()).unwrap();
         assert_eq!(hostile[0].setting, "name=.._.._x__y_");
         assert!(hostile[0].dir().components().all(|c| matches!(c, std::path::Component::Normal(_))));
+        assert_eq!(folder_safe("k/x=1,y=[2]"), "k_x=1,y=_2_");
         // Two values that would share a folder are refused, not run over each other.
         let same = with_values(BASE, r#"experiment.name="a b", "a/b""#).unwrap();
         assert_eq!(expand(&same).unwrap_err().key, "sweep.values");
