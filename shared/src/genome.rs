@@ -259,7 +259,7 @@ impl Genome {
     /// grouping, without allocating once the buffers have grown to the genome's size.
     pub fn validate_into(&self, buffers: &mut CheckBuffers) -> Result<(), GenomeError> {
         self.check_nodes()?;
-        self.group_enabled(buffers, true)?;
+        self.group_enabled::<true>(buffers)?;
         let CheckBuffers { offsets, sources, ends, cycle_state, cycle_stack } = buffers;
         ends.sort_unstable();
         if let Some(pair) = ends.windows(2).find(|w| w[0] == w[1]) {
@@ -281,13 +281,14 @@ impl Genome {
         debug_assert_eq!(self.validate(), Ok(()), "a trusted genome breaks an invariant");
         // Without the checks only a gene naming a missing node fails, which the engine
         // never breeds; failing loudly costs one branch.
-        self.group_enabled(buffers, false).expect("a trusted genome's genes name its nodes");
+        self.group_enabled::<false>(buffers).expect("a trusted genome's genes name its nodes");
     }
 
     /// Groups the enabled genes by target into `buffers.offsets` and `buffers.sources`
-    /// and leaves each gene's endpoints in `buffers.ends`; with `check`, refuses the
+    /// and leaves each gene's endpoints in `buffers.ends`; with `CHECK`, refuses the
     /// first gene that breaks a per-gene invariant. The node genes must be well formed.
-    fn group_enabled(&self, buffers: &mut CheckBuffers, check: bool) -> Result<(), GenomeError> {
+    /// `CHECK` is a constant so that the trusted grouping is compiled without the checks.
+    fn group_enabled<const CHECK: bool>(&self, buffers: &mut CheckBuffers) -> Result<(), GenomeError> {
         let n = self.nodes.len();
         // The node genes are well formed (`check_nodes` passed, or the genome is trusted):
         // inputs and outputs sit at the index of their id.
@@ -305,13 +306,13 @@ impl Genome {
         offsets.resize(n + 1, 0);
         for (index, c) in self.connections.iter().enumerate() {
             let bad = |problem: String| Err(GenomeError::BadConnection { index, innovation: c.innovation, problem });
-            if check && index > 0 && self.connections[index - 1].innovation >= c.innovation {
+            if CHECK && index > 0 && self.connections[index - 1].innovation >= c.innovation {
                 return bad("innovation numbers not strictly increasing".into());
             }
             let (Some(a), Some(b)) = (index_of(c.input), index_of(c.output)) else {
                 return bad(format!("refers to a missing node ({} -> {})", c.input, c.output));
             };
-            if check {
+            if CHECK {
                 self.check_gene(index, a, b)?;
             }
             ends.push((a as u64) << 32 | b as u64);

@@ -107,18 +107,18 @@ impl Coding {
 
     /// A coding fitted to these genomes: the median genome's identity stretch (rounded
     /// down to 16) and the largest weight magnitude.
-    pub fn fit<'a>(genomes: impl IntoIterator<Item = &'a Genome>) -> Coding {
-        let mut stretches = Vec::new();
-        let mut range = 0.0f64;
-        for g in genomes {
-            stretches.push(identity_stretch(g));
-            range = g.connections.iter().map(|c| c.weight.abs()).fold(range, f64::max);
-        }
+    pub fn fit<'a>(genomes: impl IntoIterator<Item = &'a Genome> + Clone) -> Coding {
+        let mut stretches: Vec<usize> = genomes.clone().into_iter().map(identity_stretch).collect();
         if stretches.is_empty() {
             return Coding::NONE;
         }
         let middle = stretches.len() / 2;
         let prefix = *stretches.select_nth_unstable(middle).1 / 16 * 16;
+        if prefix == 0 {
+            // Nothing is coded, so no range is needed (small genomes: XOR's, the poles').
+            return Coding::NONE;
+        }
+        let range = genomes.into_iter().flat_map(|g| &g.connections).map(|c| c.weight.abs()).fold(0.0f64, f64::max);
         let range = if range > 0.0 && range.is_finite() { range } else { 1.0 };
         Coding { prefix, step: 2.0 * range / 255.0 }
     }
@@ -225,12 +225,14 @@ impl GenePack {
             // Innovation masks saturate past 64 genes, where the codes take over (a coded
             // pack's masks are 0).
             let floor = StructureFloor::new(me, config, threshold);
-            let genes = self.starts.windows(2).map(|w| w[1] - w[0]);
-            let mut candidates = self.masks.iter().zip(genes).enumerate();
-            return candidates.find_map(|(k, (&mask, genes))| {
-                let refused = floor.refuses(mask, genes);
-                (!refused && within(me, self.get(k), config, threshold) && also(k)).then_some(k)
-            });
+            let mut from = 0;
+            while let Some(k) = floor.first_unrefused(&self.masks, &self.starts, from) {
+                if within(me, self.get(k), config, threshold) && also(k) {
+                    return Some(k);
+                }
+                from = k + 1;
+            }
+            return None;
         };
         let genes = self.starts.windows(2).map(|w| w[1] - w[0]);
         let candidates = self.codes.chunks_exact(prefix).zip(&self.coded).zip(genes).enumerate();
@@ -379,7 +381,7 @@ impl StructureFloor {
     }
 
     /// Whether the genome with this mask and gene count is surely beyond the threshold.
-    #[inline]
+    #[inline(always)]
     fn refuses(&self, mask: u64, genes: usize) -> bool {
         let differ = (self.mask ^ mask).count_ones();
         let larger = self.genes.max(genes);
@@ -387,6 +389,32 @@ impl StructureFloor {
             return differ >= self.unnormalised_refusal;
         }
         self.coefficient * f64::from(differ) > self.limit * larger.max(1) as f64
+    }
+
+    /// The first genome `k >= from` of a pack (its `masks` and `starts`) that this floor
+    /// does not refuse. Most of a small-genome scan is this loop, so it runs with the
+    /// popcount instruction where the processor has it (x86-64's baseline lacks it, and
+    /// the portable count takes a dozen instructions); the counts, so the answers, are
+    /// the same either way.
+    fn first_unrefused(&self, masks: &[u64], starts: &[usize], from: usize) -> Option<usize> {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("popcnt") {
+            // SAFETY: the processor has the feature, checked just above.
+            return unsafe { self.first_unrefused_popcnt(masks, starts, from) };
+        }
+        self.scan(masks, starts, from)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "popcnt")]
+    fn first_unrefused_popcnt(&self, masks: &[u64], starts: &[usize], from: usize) -> Option<usize> {
+        self.scan(masks, starts, from)
+    }
+
+    #[inline(always)]
+    fn scan(&self, masks: &[u64], starts: &[usize], from: usize) -> Option<usize> {
+        let genes = starts[from..].windows(2).map(|w| w[1] - w[0]);
+        masks[from..].iter().zip(genes).position(|(&mask, genes)| !self.refuses(mask, genes)).map(|k| k + from)
     }
 }
 
@@ -707,7 +735,18 @@ mod tests {
                     let me = probe.get(0);
                     let naive = (0..reps.len()).find(|&k| distance(p, &reps[k], config) <= threshold);
                     assert_eq!(pack.first_within(me, config, threshold, |_| true), naive, "seed {seed} probe {n}");
+                    // A condition that refuses every even genome makes the scan resume.
+                    let odd = (0..reps.len()).find(|&k| k % 2 == 1 && distance(p, &reps[k], config) <= threshold);
+                    assert_eq!(pack.first_within(me, config, threshold, |k| k % 2 == 1), odd);
                     let floor = StructureFloor::new(me, config, threshold);
+                    for from in [0, 1, 59, reps.len() - 1, reps.len()] {
+                        let naive = (from..reps.len()).find(|&k| {
+                            let theirs = pack.get(k);
+                            !floor.refuses(theirs.mask, theirs.innovations.len())
+                        });
+                        assert_eq!(floor.first_unrefused(&pack.masks, &pack.starts, from), naive);
+                        assert_eq!(floor.scan(&pack.masks, &pack.starts, from), naive, "the portable count");
+                    }
                     for (k, r) in reps.iter().enumerate() {
                         let (theirs, far) = (pack.get(k), distance(p, r, config) > threshold);
                         if floor.refuses(theirs.mask, theirs.innovations.len()) {

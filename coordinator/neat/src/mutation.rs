@@ -102,16 +102,26 @@ impl<R: Rng> Mutator<'_, R> {
     /// innovation). Returns whether the genome changed.
     pub fn add_connection(&mut self, genome: &mut Genome) -> bool {
         let recurrent = genome.network == NetworkKind::Recurrent;
-        let sources: Vec<usize> =
-            (0..genome.nodes.len()).filter(|&i| recurrent || genome.nodes[i].kind != NodeKind::Output).collect();
-        let targets: Vec<usize> =
-            (0..genome.nodes.len()).filter(|&i| genome.nodes[i].kind != NodeKind::Input).collect();
-        if sources.is_empty() || targets.is_empty() {
+        // A valid genome lists its inputs, then its outputs, then its hidden nodes, so the
+        // k-th possible source and target are found by arithmetic, not collected (this
+        // runs for a fifth of all children on XOR).
+        let (n, inputs) = (genome.nodes.len(), genome.num_inputs as usize);
+        // Outputs are no source in a feed-forward genome.
+        let skipped = if recurrent { 0 } else { genome.num_outputs as usize };
+        let layout = |i: usize| match i {
+            i if i < inputs => NodeKind::Input,
+            i if i < inputs + genome.num_outputs as usize => NodeKind::Output,
+            _ => NodeKind::Hidden,
+        };
+        debug_assert!(genome.nodes.iter().enumerate().all(|(i, node)| node.kind == layout(i)));
+        let (source_count, target_count) = (n - skipped, n - inputs);
+        if source_count == 0 || target_count == 0 {
             return false;
         }
+        let source = |k: usize| if k < inputs { k } else { k + skipped };
         for _ in 0..self.config.add_connection_attempts {
-            let from = genome.nodes[sources[self.rng.random_range(0..sources.len())]].id;
-            let to = genome.nodes[targets[self.rng.random_range(0..targets.len())]].id;
+            let from = genome.nodes[source(self.rng.random_range(0..source_count))].id;
+            let to = genome.nodes[inputs + self.rng.random_range(0..target_count)].id;
             let feed_forward = !recurrent;
             if from == to && feed_forward {
                 continue;
