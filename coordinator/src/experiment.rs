@@ -23,6 +23,7 @@
 //! seeds = "training"      # training, shared or held_out
 //! validation_episodes = 0 # pick the run's best on this many validation episodes
 //! validation_set = []     # ... under these task.KEY=VALUE conditions (default: the training ones)
+//! validation_candidates = 1 # ... judging this many of each generation's fittest members
 //! curriculum_generations = 0 # perturbations grow to full over this many generations
 //!
 //! [initial_population]   # optional: generation 0 from saved genomes instead of fresh ones
@@ -102,6 +103,12 @@ pub struct EvaluationSection {
     /// the network's inputs or outputs.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub validation_set: Vec<String>,
+    /// How many of each generation's fittest members the validation episodes judge (1:
+    /// its best alone). The training score of a generation's best is the top of a hundred
+    /// noisy estimates; its runners-up are often the same controller a mutation apart, and
+    /// may hold up better off the training episodes. Refused above 1 without
+    /// `validation_episodes`.
+    pub validation_candidates: u32,
     /// A curriculum (0: off): generation `g` trains on `[task.perturbation]` at strength
     /// `min(1, (g + 1) / curriculum_generations)` (`PerturbationConfig::scaled`), so the
     /// first generations meet weak pushes and nearly flat ground and the full ones arrive
@@ -140,6 +147,7 @@ impl Default for EvaluationSection {
             episodes: 1,
             validation_episodes: 0,
             validation_set: Vec::new(),
+            validation_candidates: 1,
             curriculum_generations: 0,
             aggregate: Aggregate::Mean,
             quantile: 0.5,
@@ -150,6 +158,8 @@ impl Default for EvaluationSection {
 
 /// Most episodes per genome.
 pub const MAX_EPISODES: u32 = 1000;
+/// Most validation candidates per generation.
+pub const MAX_VALIDATION_CANDIDATES: u32 = 100;
 /// Longest curriculum: the strength step per generation stays above 1e-6.
 pub const MAX_CURRICULUM_GENERATIONS: u64 = 1_000_000;
 
@@ -394,6 +404,18 @@ impl Experiment {
                 format!("must be at most {MAX_EPISODES}, got {}", evaluation.validation_episodes),
             ));
         }
+        if !(1..=MAX_VALIDATION_CANDIDATES).contains(&evaluation.validation_candidates) {
+            return Err(ConfigError::new(
+                "evaluation.validation_candidates",
+                format!("must be in [1, {MAX_VALIDATION_CANDIDATES}], got {}", evaluation.validation_candidates),
+            ));
+        }
+        if evaluation.validation_candidates > 1 && evaluation.validation_episodes == 0 {
+            return Err(ConfigError::new(
+                "evaluation.validation_candidates",
+                "picks among validated members, but validation_episodes is 0",
+            ));
+        }
         if !(1..=MAX_EPISODES).contains(&evaluation.episodes) {
             return Err(ConfigError::new(
                 "evaluation.episodes",
@@ -593,6 +615,28 @@ mod tests {
         assert!(err.problem.contains("xor"), "{}", err.problem);
         let err = Experiment::parse(&walk.replace("= 4", "= 2000000")).unwrap_err();
         assert_eq!(err.key, "evaluation.curriculum_generations");
+    }
+
+    #[test]
+    fn validation_candidates_are_bounded_and_need_validation() {
+        let walk = "[experiment]\ntask = \"biped-walk-distance\"\nseed = 1\n[budget]\ngenerations = 10\n\
+                    [neat]\npreset = \"canonical\"\n[evaluation]\nvalidation_episodes = 5\nvalidation_candidates = 4\n";
+        assert_eq!(Experiment::parse(walk).unwrap().evaluation.validation_candidates, 4);
+        assert_eq!(Experiment::parse(XOR).unwrap().evaluation.validation_candidates, 1, "the default");
+        for (text, problem) in [
+            (walk.replace("candidates = 4", "candidates = 0"), "must be in [1, 100], got 0"),
+            (walk.replace("candidates = 4", "candidates = 101"), "must be in [1, 100], got 101"),
+            (walk.replace("validation_episodes = 5", "validation_episodes = 0"), "validation_episodes is 0"),
+        ] {
+            let err = Experiment::parse(&text).unwrap_err();
+            assert_eq!(err.key, "evaluation.validation_candidates", "{err}");
+            assert!(err.problem.contains(problem), "{}", err.problem);
+        }
+        // One candidate without validation is the default spelt out.
+        let one = walk
+            .replace("validation_episodes = 5", "validation_episodes = 0")
+            .replace("candidates = 4", "candidates = 1");
+        assert!(Experiment::parse(&one).is_ok());
     }
 
     #[test]

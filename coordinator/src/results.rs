@@ -84,10 +84,14 @@ pub fn write(
         let genomes: Vec<_> = p.members().iter().map(|m| &m.genome).collect();
         std::fs::write(out.join("population-final.json"), serde_json::to_string(&genomes)?)?;
     }
-    let validation = validate(&experiment, &generations)?;
+    let candidates = validation_candidates(&store, experiment_id, &experiment, &generations)?;
+    let validation = validate(&experiment, &candidates)?;
     if let Some(v) = &validation {
         std::fs::write(out.join("validation.json"), serde_json::to_string_pretty(v)?)?;
-        best_overall = generations.iter().map(|(_, b)| b).find(|b| b.generation == v.chosen_generation);
+        best_overall = candidates
+            .iter()
+            .flatten()
+            .find(|b| (b.generation, b.genome_id) == (v.chosen_generation, v.chosen_genome_id));
     }
     if let Some(b) = best_overall {
         std::fs::write(out.join("best.json"), serde_json::to_string_pretty(b)?)?;
@@ -125,8 +129,10 @@ pub fn write(
         "generalisation": generalisation,
         "validation": validation.as_ref().map(|v| serde_json::json!({
             "episodes": v.episodes,
+            "candidates": v.candidates,
             "chosen_generation": v.chosen_generation,
-            "chosen_fitness": v.rows.iter().find(|r| r.generation == v.chosen_generation).map(|r| r.validation_fitness),
+            "chosen_genome_id": v.chosen_genome_id,
+            "chosen_fitness": v.chosen().validation_fitness,
         })),
     });
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
@@ -134,19 +140,34 @@ pub fn write(
     Ok(summary)
 }
 
-/// Every generation's best on the run's validation episodes, and the one chosen.
+/// Every generation's candidates on the run's validation episodes, and the one chosen.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Validation {
     pub episodes: u32,
-    /// The generation whose best has the highest validation fitness (the earliest on a tie).
+    /// Candidates a generation (`validation_candidates`; fewer if its population is smaller).
+    pub candidates: u32,
+    /// The candidate with the highest validation fitness (the earliest generation, then
+    /// the fittest in training, on a tie): its generation and genome.
     pub chosen_generation: u64,
+    pub chosen_genome_id: u64,
+    /// Generation by generation, each generation's candidates fittest first.
     pub rows: Vec<ValidationRow>,
 }
 
-/// One generation's best, scored on the validation episodes.
+impl Validation {
+    /// The chosen candidate's row.
+    pub fn chosen(&self) -> &ValidationRow {
+        let chosen = (self.chosen_generation, self.chosen_genome_id);
+        self.rows.iter().find(|r| (r.generation, r.genome_id) == chosen).expect("the chosen row is a row")
+    }
+}
+
+/// One candidate, scored on the validation episodes.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct ValidationRow {
     pub generation: u64,
+    /// Its place in its generation by training fitness (0: the generation's best).
+    pub rank: u32,
     pub genome_id: u64,
     pub training_fitness: f64,
     /// The experiment's aggregate of the validation episodes' fitnesses.
@@ -172,16 +193,65 @@ fn biped_task(
     Ok(Some(neatwalk_eval::task::BipedTask::new(objective, config.biped.clone().unwrap_or_default())?))
 }
 
-/// With `[evaluation] validation_episodes = V > 0` and a biped task: each generation's best
-/// on V validation episodes (`seed::validation_seed`) under the experiment's
-/// `validation_task` conditions, the highest aggregate chosen. A genome kept unchanged over
-/// generations is run once.
-pub fn validate(
+/// Each generation's validation candidates, fittest first: its best (the record the run
+/// stored) and, with `[evaluation] validation_candidates = K > 1` and validation on, the
+/// next `K - 1` members of the generation's stored engine state by training score (on a
+/// tie, the engine's member order, as it picks the best). A runner-up's record has its
+/// training fitness but no training metrics: the store keeps a generation's episode
+/// results only while it runs.
+fn validation_candidates(
+    store: &Store,
+    experiment_id: &str,
     experiment: &crate::experiment::Experiment,
     generations: &[(GenerationRecord, BestRecord)],
+) -> anyhow::Result<Vec<Vec<BestRecord>>> {
+    let e = &experiment.evaluation;
+    let validated = e.validation_episodes > 0 && experiment.kind.is_biped();
+    let runners_up = if validated { e.validation_candidates as usize - 1 } else { 0 };
+    let mut candidates = Vec::with_capacity(generations.len());
+    for (record, best) in generations {
+        let mut these = vec![best.clone()];
+        if runners_up > 0 {
+            let state = store
+                .generation_state(experiment_id, record.generation)?
+                .with_context(|| format!("generation {} has no stored engine state", record.generation))?;
+            let population = neatwalk_neat::Population::from_json(&state)
+                .with_context(|| format!("generation {}'s stored engine state is corrupt", record.generation))?;
+            let mut ranked: Vec<(f64, &neatwalk_neat::Member)> = population
+                .members()
+                .iter()
+                .filter(|m| m.id != best.genome_id)
+                .filter_map(|m| Some((m.fitness?, m)))
+                .collect();
+            // Stable: equal scores keep the member order.
+            ranked.sort_by(|a, b| population.score(b.0).total_cmp(&population.score(a.0)));
+            these.extend(ranked.into_iter().take(runners_up).map(|(fitness, m)| BestRecord {
+                experiment_id: best.experiment_id.clone(),
+                task: best.task.clone(),
+                generation: record.generation,
+                genome_id: m.id,
+                fitness,
+                metrics: Default::default(),
+                genome: m.genome.clone(),
+                episodes: Vec::new(),
+            }));
+        }
+        candidates.push(these);
+    }
+    Ok(candidates)
+}
+
+/// With `[evaluation] validation_episodes = V > 0` and a biped task: each generation's
+/// candidates (`validation_candidates`: its best first) on V validation episodes
+/// (`seed::validation_seed`) under the experiment's `validation_task` conditions, the
+/// highest aggregate chosen. A genome met more than once (kept unchanged over
+/// generations) is run once.
+pub fn validate(
+    experiment: &crate::experiment::Experiment,
+    candidates: &[Vec<BestRecord>],
 ) -> anyhow::Result<Option<Validation>> {
     let episodes = experiment.evaluation.validation_episodes;
-    if episodes == 0 || generations.is_empty() {
+    if episodes == 0 || candidates.is_empty() {
         return Ok(None);
     }
     let Some(task) = biped_task(experiment, &experiment.validation_task)? else { return Ok(None) };
@@ -191,14 +261,14 @@ pub fn validate(
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     // The validation fitness and summary of each genome run.
     let mut seen: std::collections::HashMap<String, (f64, Summary)> = std::collections::HashMap::new();
-    let mut rows = Vec::with_capacity(generations.len());
-    for (record, best) in generations {
+    let mut rows = Vec::with_capacity(candidates.iter().map(Vec::len).sum());
+    for (rank, best) in candidates.iter().flat_map(|these| these.iter().enumerate()) {
         let key = serde_json::to_string(&best.genome)?;
         let (validation_fitness, summary) = match seen.get(&key) {
             Some(scored) => scored.clone(),
             None => {
                 let runs = crate::local::evaluate_episodes(&task, &best.genome, &seeds, threads)
-                    .with_context(|| format!("generation {}'s best genome", record.generation))?;
+                    .with_context(|| format!("generation {}'s genome {}", best.generation, best.genome_id))?;
                 let e = &experiment.evaluation;
                 let fitness = crate::episodes::aggregate(&runs, e.aggregate, e.quantile, false).fitness;
                 seen.entry(key).or_insert((fitness, crate::generalisation::summarise(&runs))).clone()
@@ -206,7 +276,8 @@ pub fn validate(
         };
         let share = |n: usize| n as f64 / summary.episodes as f64;
         rows.push(ValidationRow {
-            generation: record.generation,
+            generation: best.generation,
+            rank: rank as u32,
             genome_id: best.genome_id,
             training_fitness: best.fitness,
             validation_fitness,
@@ -216,8 +287,9 @@ pub fn validate(
         });
     }
     let chosen = rows.iter().fold(&rows[0], |b, r| if r.validation_fitness > b.validation_fitness { r } else { b });
-    let chosen_generation = chosen.generation;
-    Ok(Some(Validation { episodes, chosen_generation, rows }))
+    let (chosen_generation, chosen_genome_id) = (chosen.generation, chosen.genome_id);
+    let candidates = candidates.iter().map(Vec::len).max().unwrap_or(0) as u32;
+    Ok(Some(Validation { episodes, candidates, chosen_generation, chosen_genome_id, rows }))
 }
 
 /// Episodes of the generalisation table in every biped results folder.
@@ -563,10 +635,9 @@ mod tests {
         // No connection: every output is 0, which holds the standing pose; generation 1
         // keeps the genome, so it is run once and scored the same.
         let hold = neatwalk_shared::Genome::empty(15, 6, neatwalk_shared::Activation::TwoTanh);
-        let generations: Vec<(GenerationRecord, BestRecord)> = (0..2)
+        let candidates: Vec<Vec<BestRecord>> = (0..2)
             .map(|generation| {
-                let record = GenerationRecord { generation, ..GenerationRecord::default() };
-                let best = BestRecord {
+                vec![BestRecord {
                     experiment_id: "exp-0001".into(),
                     task: "biped-stand".into(),
                     generation,
@@ -575,13 +646,12 @@ mod tests {
                     metrics: Default::default(),
                     genome: hold.clone(),
                     episodes: Vec::new(),
-                };
-                (record, best)
+                }]
             })
             .collect();
         let run = |text: &str| {
             let e = crate::experiment::Experiment::parse(text).unwrap();
-            validate(&e, &generations).unwrap().unwrap()
+            validate(&e, &candidates).unwrap().unwrap()
         };
         let own = run(stand);
         assert_eq!(own.rows.iter().map(|r| r.fell).collect::<Vec<_>>(), [0.0, 0.0], "it stands");

@@ -150,6 +150,54 @@ fn episodes_spread_over_workers_and_survive_a_kill_with_the_same_results() {
 }
 
 #[test]
+fn validation_judges_the_runners_up_too_and_may_pick_one() {
+    let three = STAND_EPISODES
+        .replace("validation_episodes = 4\n", "validation_episodes = 4\nvalidation_candidates = 3\n")
+        // Seed 1: the run's best is a runner-up (generation 2's second), so its record is tested.
+        .replace("seed = 3", "seed = 1");
+    let read = |path: std::path::PathBuf| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    };
+    let folder = |name: &str, text: &str| {
+        let mut c = Cluster::new(name);
+        c.start_coordinator().unwrap();
+        c.add_worker(1).unwrap();
+        let id = c.submit(text).unwrap();
+        c.wait_finished(&id, LONG).unwrap();
+        let report = c.report(&id).unwrap();
+        (c, report)
+    };
+    let ((_a, one), (_b, report)) =
+        (folder("cand1", &three.replace("validation_candidates = 3\n", "")), folder("cand3", &three));
+    assert_eq!(outcome(&report).unwrap(), outcome(&one).unwrap(), "validation changes no training");
+    let (v1, v) = (read(one.join("validation.json")), read(report.join("validation.json")));
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!((v["candidates"].as_u64(), rows.len()), (Some(3), 12), "three candidates in each of 4 generations");
+    for (g, these) in rows.chunks(3).enumerate() {
+        let best = read(report.join(format!("best/gen-{g:04}.json")));
+        assert_eq!(these.iter().map(|r| r["rank"].as_u64().unwrap()).collect::<Vec<_>>(), [0, 1, 2]);
+        assert!(these.iter().all(|r| r["generation"] == g as u64));
+        assert_eq!(these[0]["genome_id"], best["genome_id"], "rank 0 is the generation's best");
+        let training: Vec<f64> = these.iter().map(|r| r["training_fitness"].as_f64().unwrap()).collect();
+        assert!(training.windows(2).all(|w| w[0] >= w[1]), "fittest first: {training:?}");
+        // The generation best's row is the one a run validating it alone writes.
+        assert_eq!(these[0], v1["rows"][g], "generation {g}");
+    }
+    // The run's best is the candidate with the highest validation fitness, whatever its rank.
+    let top = rows.iter().map(|r| r["validation_fitness"].as_f64().unwrap()).fold(f64::NEG_INFINITY, f64::max);
+    let chosen = rows.iter().find(|r| r["validation_fitness"].as_f64().unwrap() == top).unwrap();
+    let best = read(report.join("best.json"));
+    assert_eq!((&best["generation"], &best["genome_id"]), (&chosen["generation"], &chosen["genome_id"]));
+    assert_eq!((&v["chosen_generation"], &v["chosen_genome_id"]), (&chosen["generation"], &chosen["genome_id"]));
+    assert_eq!(best["fitness"], chosen["training_fitness"]);
+    assert_eq!(chosen["rank"], 1, "{chosen}");
+    assert_eq!(best["metrics"], serde_json::json!({}), "a runner-up has no training metrics");
+    assert_ne!(best["genome"], read(report.join("best/gen-0002.json"))["genome"]);
+    let summary = read(report.join("summary.json"));
+    assert_eq!(summary["validation"]["chosen_fitness"].as_f64(), Some(top));
+}
+
+#[test]
 fn a_curriculums_first_generation_is_the_run_on_the_weakened_perturbations() {
     // Pushes and ground at half strength in generation 0 (curriculum of 2), on 2 workers...
     let curriculum = STAND_EPISODES
