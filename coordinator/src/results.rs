@@ -262,29 +262,36 @@ pub fn validate(
     // The validation fitness and summary of each genome run.
     let mut seen: std::collections::HashMap<String, (f64, Summary)> = std::collections::HashMap::new();
     let mut rows = Vec::with_capacity(candidates.iter().map(Vec::len).sum());
-    for (rank, best) in candidates.iter().flat_map(|these| these.iter().enumerate()) {
-        let key = serde_json::to_string(&best.genome)?;
-        let (validation_fitness, summary) = match seen.get(&key) {
-            Some(scored) => scored.clone(),
-            None => {
-                let runs = crate::local::evaluate_episodes(&task, &best.genome, &seeds, threads)
-                    .with_context(|| format!("generation {}'s genome {}", best.generation, best.genome_id))?;
-                let e = &experiment.evaluation;
-                let fitness = crate::episodes::aggregate(&runs, e.aggregate, e.quantile, false).fitness;
-                seen.entry(key).or_insert((fitness, crate::generalisation::summarise(&runs))).clone()
-            }
-        };
-        let share = |n: usize| n as f64 / summary.episodes as f64;
-        rows.push(ValidationRow {
-            generation: best.generation,
-            rank: rank as u32,
-            genome_id: best.genome_id,
-            training_fitness: best.fitness,
-            validation_fitness,
-            fell: share(summary.fell),
-            distance_median: summary.distance_median,
-            walked: share(summary.walked),
-        });
+    for these in candidates {
+        for (rank, best) in these.iter().enumerate() {
+            let key = serde_json::to_string(&best.genome)?;
+            let (validation_fitness, summary) = match seen.get(&key) {
+                Some(scored) => scored.clone(),
+                None => {
+                    let runs = crate::local::evaluate_episodes(&task, &best.genome, &seeds, threads)
+                        .with_context(|| format!("generation {}'s genome {}", best.generation, best.genome_id))?;
+                    let e = &experiment.evaluation;
+                    let fitness = crate::episodes::aggregate(&runs, e.aggregate, e.quantile, false).fitness;
+                    seen.entry(key).or_insert((fitness, crate::generalisation::summarise(&runs))).clone()
+                }
+            };
+            let share = |n: usize| n as f64 / summary.episodes as f64;
+            rows.push(ValidationRow {
+                generation: best.generation,
+                rank: rank as u32,
+                genome_id: best.genome_id,
+                training_fitness: best.fitness,
+                validation_fitness,
+                fell: share(summary.fell),
+                distance_median: summary.distance_median,
+                walked: share(summary.walked),
+            });
+        }
+        // Validation can take many minutes (candidates x episodes x generations): one line
+        // a generation shows how far it is.
+        let top =
+            rows[rows.len() - these.len()..].iter().map(|r| r.validation_fitness).fold(f64::NEG_INFINITY, f64::max);
+        tracing::info!(generation = these[0].generation, of = candidates.len(), validation_fitness = top, "validated");
     }
     let chosen = rows.iter().fold(&rows[0], |b, r| if r.validation_fitness > b.validation_fitness { r } else { b });
     let (chosen_generation, chosen_genome_id) = (chosen.generation, chosen.genome_id);
