@@ -108,12 +108,7 @@ impl<R: Rng> Mutator<'_, R> {
         let (n, inputs) = (genome.nodes.len(), genome.num_inputs as usize);
         // Outputs are no source in a feed-forward genome.
         let skipped = if recurrent { 0 } else { genome.num_outputs as usize };
-        let layout = |i: usize| match i {
-            i if i < inputs => NodeKind::Input,
-            i if i < inputs + genome.num_outputs as usize => NodeKind::Output,
-            _ => NodeKind::Hidden,
-        };
-        debug_assert!(genome.nodes.iter().enumerate().all(|(i, node)| node.kind == layout(i)));
+        debug_assert_eq!(genome.validate(), Ok(()), "add-connection needs a valid genome's node layout");
         let (source_count, target_count) = (n - skipped, n - inputs);
         if source_count == 0 || target_count == 0 {
             return false;
