@@ -116,6 +116,18 @@ impl Store {
     pub fn open(dir: &Path) -> Result<Store, StoreError> {
         let path = dir.join("neatwalk.sqlite");
         let refuse = |problem: String| StoreError::Refused { path: path.display().to_string(), problem };
+        // `run` and `sweep` keep their store in OUT/store; handed OUT itself, a new empty
+        // store would be made beside the real one and every experiment would seem gone.
+        let inner = dir.join("store").join("neatwalk.sqlite");
+        if !path.exists() && inner.is_file() {
+            return Err(refuse(format!(
+                "no store here, but {} is one: {} looks like a results folder of `run` or `sweep`; \
+                 give --data {}",
+                inner.display(),
+                dir.display(),
+                dir.join("store").display()
+            )));
+        }
         std::fs::create_dir_all(dir).map_err(|e| refuse(format!("cannot create the data dir: {e}")))?;
         let existed = match std::fs::metadata(&path) {
             Ok(m) if m.len() == 0 => {
@@ -516,6 +528,17 @@ mod tests {
         assert_eq!(st.next_seq, 2);
         assert_eq!(st.results["exp-0001"].len(), 1);
         assert_eq!(st.benched["w"], "lied");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn a_results_folder_given_for_its_store_is_refused_and_left_untouched() {
+        let d = dir("outer");
+        drop(Store::open(&d.join("store")).unwrap());
+        let e = Store::open(&d).err().unwrap().to_string();
+        assert!(e.contains("results folder") && e.contains(&format!("--data {}", d.join("store").display())), "{e}");
+        assert!(!d.join("neatwalk.sqlite").exists(), "no empty store is made beside the real one");
+        assert!(Store::open(&d.join("store")).is_ok());
         let _ = std::fs::remove_dir_all(&d);
     }
 
