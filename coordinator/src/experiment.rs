@@ -591,6 +591,30 @@ mod tests {
     }
 
     #[test]
+    fn mirrored_legs_on_a_robot_whose_legs_differ_is_refused() {
+        // The built-in robot with the left knee's range changed (its second knee limit).
+        let urdf = include_str!("../../assets/biped.urdf");
+        let knee = "lower=\"-1.57\" upper=\"0.2\"";
+        let at = urdf.rfind(knee).unwrap();
+        let lopsided = format!("{}lower=\"-1.0\" upper=\"0.2\"{}", &urdf[..at], &urdf[at + knee.len()..]);
+        let source = |mirrored: bool| {
+            let mut table: toml::Table = toml::from_str(
+                "[experiment]\ntask = \"biped-walk-distance\"\nseed = 1\n[budget]\ngenerations = 1\n\
+                 [neat]\npreset = \"canonical\"\n[task]\ngait_clock_hz = 1.5\n",
+            )
+            .unwrap();
+            let task = table["task"].as_table_mut().unwrap();
+            task.insert("mirrored_legs".into(), mirrored.into());
+            task.insert("urdf_text".into(), lopsided.clone().into());
+            toml::to_string(&table).unwrap()
+        };
+        Experiment::parse(&source(false)).expect("unmirrored, the legs may differ");
+        let e = Experiment::parse(&source(true)).unwrap_err();
+        assert_eq!(e.key, "task.mirrored_legs", "{e}");
+        assert!(e.problem.contains("`knee_r` and `knee_l`"), "{e}");
+    }
+
+    #[test]
     fn a_good_file_parses() {
         let e = Experiment::parse(XOR).unwrap();
         assert_eq!(e.shape(), (3, 1));

@@ -68,6 +68,21 @@ pub enum RobotError {
 }
 
 impl RobotModel {
+    /// Where the two legs' joints differ in range or servo strength, as a sentence naming
+    /// the first such pair; `None` for a symmetric robot. `[task] mirrored_legs` maps one
+    /// network output to either leg's joint in turn, so it needs that symmetry.
+    pub fn leg_asymmetry(&self) -> Option<String> {
+        let (right, left) = self.joints.split_at(3);
+        right.iter().zip(left).find_map(|(r, l)| {
+            ((r.lower, r.upper, r.effort) != (l.lower, l.upper, l.effort)).then(|| {
+                format!(
+                    "joints `{}` and `{}` differ (range [{}, {}] effort {} against [{}, {}] effort {})",
+                    r.name, l.name, r.lower, r.upper, r.effort, l.lower, l.upper, l.effort
+                )
+            })
+        })
+    }
+
     /// The built-in robot.
     pub fn builtin() -> RobotModel {
         RobotModel::from_urdf(BUILTIN_URDF).expect("the built-in URDF is valid")
@@ -204,5 +219,21 @@ mod tests {
         let e = RobotModel::from_urdf(&edited("<mass value=\"7.5\"/>", "<mass value=\"-1\"/>")).unwrap_err();
         assert!(matches!(e, RobotError::NonPositiveMass(ref l, _) if l == "upper_leg_r"), "{e}");
         assert!(e.to_string().contains("non-positive mass"));
+    }
+
+    #[test]
+    fn a_leg_whose_joint_differs_from_the_other_legs_is_named() {
+        assert_eq!(RobotModel::builtin().leg_asymmetry(), None);
+        // The second knee limit in the file is the left knee's.
+        let knee = "lower=\"-1.57\" upper=\"0.2\" effort=\"200\"";
+        let at = BUILTIN_URDF.rfind(knee).unwrap();
+        let text = format!(
+            "{}lower=\"-1.2\" upper=\"0.2\" effort=\"200\"{}",
+            &BUILTIN_URDF[..at],
+            &BUILTIN_URDF[at + knee.len()..]
+        );
+        let robot = RobotModel::from_urdf(&text).unwrap();
+        let problem = robot.leg_asymmetry().expect("the knees differ");
+        assert!(problem.contains("`knee_r` and `knee_l`") && problem.contains("-1.2"), "{problem}");
     }
 }

@@ -53,6 +53,8 @@ pub enum BipedTaskError {
     Read { path: String, problem: String },
     #[error("task.urdf: {0}")]
     Robot(#[from] RobotError),
+    #[error("task.mirrored_legs: {0}")]
+    Asymmetric(String),
 }
 
 impl BipedTaskError {
@@ -62,6 +64,7 @@ impl BipedTaskError {
             BipedTaskError::Read { path, problem } => format!("cannot read {path}: {problem}"),
             BipedTaskError::Config(e) => e.problem.clone(),
             BipedTaskError::Robot(e) => e.to_string(),
+            BipedTaskError::Asymmetric(problem) => problem.clone(),
         }
     }
 }
@@ -104,6 +107,13 @@ impl BipedTask {
         } else {
             RobotModel::builtin()
         };
+        if config.mirrored_legs
+            && let Some(problem) = robot.leg_asymmetry()
+        {
+            return Err(BipedTaskError::Asymmetric(format!(
+                "the legs trade roles, so they must be alike, but {problem}"
+            )));
+        }
         Ok(BipedTask { objective, sim: BipedSim::new(robot, config) })
     }
 
