@@ -259,8 +259,8 @@ impl Network {
     /// calls in turn. A feed-forward network computes each node for all cases before the
     /// next node: the cases' exponentials, independent, overlap, where one case's chain
     /// of them waits on each in turn (on XOR the exponential's latency, not its
-    /// instructions, was a sixth of a run's time). A recurrent network takes the cases in
-    /// turn.
+    /// instructions, was a sixth of a run's time), and [`Activation::apply_lanes`] computes
+    /// a node's cases side by side. A recurrent network takes the cases in turn.
     pub fn activate_static_cases<const N: usize>(&mut self, inputs: &[[f64; N]], outputs: &mut [[f64; N]]) {
         assert_eq!(inputs.len(), self.num_inputs, "network input count");
         assert_eq!(outputs.len(), self.output_slots.len(), "network output count");
@@ -300,9 +300,7 @@ impl Network {
                 }
             }
             let slot = node.slot as usize;
-            for (value, sum) in values[slot * N..(slot + 1) * N].iter_mut().zip(sums) {
-                *value = node.activation.apply(sum);
-            }
+            values[slot * N..(slot + 1) * N].copy_from_slice(&node.activation.apply_lanes(sums));
         }
         for (output, &slot) in outputs.iter_mut().zip(&self.output_slots) {
             output.copy_from_slice(&values[slot as usize * N..(slot as usize + 1) * N]);
