@@ -50,9 +50,9 @@ impl Activation {
     }
 
     /// [`Activation::apply`] on `N` values at once, the same bits value for value. The
-    /// sigmoids' exponentials go through [`exp_lanes`], whose lanes the compiler computes
-    /// side by side in vector registers: XOR's four cases spent a sixteenth of a run in
-    /// the exponential, one value at a time.
+    /// sigmoids' exponentials go through [`exp_lanes`], two lanes at a time in SSE2
+    /// registers: XOR's four cases spent a sixteenth of a run in the exponential, one
+    /// value at a time.
     #[inline]
     pub fn apply_lanes<const N: usize>(self, x: [f64; N]) -> [f64; N] {
         match self {
@@ -197,7 +197,8 @@ mod tests {
     #[test]
     fn exp_lanes_is_libm_exp_bit_for_bit() {
         // Every branch of libm's exp and both sides of its edges, then a sweep of the range
-        // (a simple xorshift: this crate has no RNG), each value checked in every lane.
+        // (a simple xorshift: this crate has no RNG), four values a call, so that each
+        // lane of both pairs meets all kinds.
         let mut values = vec![0.0, -0.0, 1.0, -1.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, f64::MIN_POSITIVE];
         for edge in [0x3e30_0000u64, 0x3fd6_2e42, 0x3ff0_a2b2, 0x4086_232b] {
             for bits in [(edge << 32) - 1, edge << 32, (edge << 32) + 1, (edge + 1) << 32] {
