@@ -41,9 +41,9 @@ impl Activation {
     pub fn apply(self, x: f64) -> f64 {
         match self {
             Activation::TwoTanh => 2.0 * libm::tanh(x),
-            Activation::SteepSigmoid => 1.0 / (1.0 + libm::exp(-4.9 * x)),
+            Activation::SteepSigmoid => logistic(libm::exp(-STEEPNESS * x)),
             Activation::Tanh => libm::tanh(x),
-            Activation::Sigmoid => 1.0 / (1.0 + libm::exp(-x)),
+            Activation::Sigmoid => logistic(libm::exp(-x)),
             Activation::Relu => x.max(0.0),
             Activation::Identity => x,
         }
@@ -56,8 +56,8 @@ impl Activation {
     #[inline]
     pub fn apply_lanes<const N: usize>(self, x: [f64; N]) -> [f64; N] {
         match self {
-            Activation::SteepSigmoid => exp_lanes(x.map(|x| -4.9 * x)).map(|e| 1.0 / (1.0 + e)),
-            Activation::Sigmoid => exp_lanes(x.map(|x| -x)).map(|e| 1.0 / (1.0 + e)),
+            Activation::SteepSigmoid => exp_lanes(x.map(|x| -STEEPNESS * x)).map(logistic),
+            Activation::Sigmoid => exp_lanes(x.map(|x| -x)).map(logistic),
             other => x.map(|x| other.apply(x)),
         }
     }
@@ -93,6 +93,16 @@ impl Activation {
             Activation::Identity => "identity",
         }
     }
+}
+
+/// The 2002 paper's steepening of the sigmoid.
+const STEEPNESS: f64 = 4.9;
+
+/// The sigmoids' last step, `1 / (1 + e)` for `e = exp(-a x)`: one definition for
+/// [`Activation::apply`] and [`Activation::apply_lanes`].
+#[inline]
+fn logistic(e: f64) -> f64 {
+    1.0 / (1.0 + e)
 }
 
 // libm 0.2's `exp` (FreeBSD's e_exp.c): its constants, for `exp_lanes`, as the bits its
