@@ -417,6 +417,12 @@ pub struct WalkDistanceConfig {
     /// Distance counted per alternating step (m; 0: no cap). Without it NEAT's first
     /// "walkers" hop or slide on both feet: the cap makes steps the only way forward.
     pub stride_cap: f64,
+    /// Distance counted per second (m/s; 0: no cap): each whole second of the upright
+    /// stretch adds at most this much forward progress (a last, partial second its share).
+    /// Without it going faster always pays more than the survival a fall costs, so runs
+    /// trade falls for speed; with it a second lost at the start or to a fall cannot be
+    /// made up by a sprint, and speed above the cap earns nothing.
+    pub speed_cap: f64,
 }
 
 /// Seeded perturbations and domain randomisation, all drawn from the episode seed and
@@ -539,6 +545,7 @@ impl Default for WalkDistanceConfig {
             survival_speed: 0.0,
             survival_steps: 0,
             stride_cap: 0.5,
+            speed_cap: 0.0,
         }
     }
 }
@@ -717,6 +724,12 @@ impl BipedConfig {
             "walk_distance.stride_cap",
             "in [0, 10]",
             e.walk_distance.stride_cap.to_string(),
+        )?;
+        check(
+            (0.0..=10.0).contains(&e.walk_distance.speed_cap),
+            "walk_distance.speed_cap",
+            "in [0, 10] m/s",
+            e.walk_distance.speed_cap.to_string(),
         )?;
         check(
             (0.0..=10.0).contains(&e.walk_distance.survival_speed),
@@ -911,6 +924,16 @@ mod tests {
             ("task.placement_target_speed", "must be in [-2, 2] m/s, got 2.5")
         );
         BipedConfig { placement_target_speed: 0.4, ..moving }.validate("task").unwrap();
+        for bad in [-0.1, 12.0, f64::NAN] {
+            let walk_distance = WalkDistanceConfig { speed_cap: bad, ..WalkDistanceConfig::default() };
+            let e = BipedConfig { walk_distance, ..BipedConfig::default() }.validate("task").unwrap_err();
+            let problem = if bad.is_nan() {
+                "must be a finite number".into()
+            } else {
+                format!("must be in [0, 10] m/s, got {bad}")
+            };
+            assert_eq!((e.key.as_str(), e.problem.as_str()), ("task.walk_distance.speed_cap", problem.as_str()));
+        }
     }
 
     #[test]

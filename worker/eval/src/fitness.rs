@@ -156,16 +156,36 @@ pub fn upright_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
         .map_or(0.0, |r| r.torso_x - t.start_x)
 }
 
+/// [`upright_distance`] with each whole second's progress counted up to `speed_cap` m/s
+/// (the last, partial second up to its share); backward seconds count in full. With no
+/// second over the cap it is the upright distance (up to rounding).
+pub fn speed_capped_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
+    let Some(last) = t.records.iter().rposition(|r| r.pitch.abs() < c.upright_pitch && r.torso_z > c.upright_height)
+    else {
+        return 0.0;
+    };
+    let per_second = (1.0 / t.dt).round().max(1.0) as usize;
+    let mut from = t.start_x;
+    let mut distance = 0.0;
+    for second in t.records[..=last].chunks(per_second) {
+        let to = second[second.len() - 1].torso_x;
+        distance += (to - from).min(c.speed_cap * second.len() as f64 * t.dt);
+        from = to;
+    }
+    distance
+}
+
 /// Our walking objective (see `WalkDistanceConfig`): distance at the last upright moment
-/// (at most `stride_cap` per alternating step, plus one stride), a bonus for alternating
-/// steps, a penalty for a tilted torso, and survival.
+/// (at most `stride_cap` per alternating step, plus one stride, and with `speed_cap` at
+/// most that much a second), a bonus for alternating steps, a penalty for a tilted torso,
+/// and survival.
 pub fn walk_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
     if t.records.is_empty() {
         return 0.0;
     }
     let steps = steps_per_leg(t);
     let alternating = steps[0].min(steps[1]).min(c.max_bonus_steps);
-    let distance = upright_distance(t, c);
+    let distance = if c.speed_cap > 0.0 { speed_capped_distance(t, c) } else { upright_distance(t, c) };
     let distance =
         if c.stride_cap > 0.0 { distance.min(c.stride_cap * f64::from(steps[0] + steps[1] + 1)) } else { distance };
     let mean_pitch = t.records.iter().map(|r| r.pitch.abs()).sum::<f64>() / t.records.len() as f64;
@@ -419,6 +439,43 @@ mod tests {
         assert_eq!(walk_distance(&gait, &c).to_bits(), walk_distance(&gait, &stepped).to_bits());
         // Steps alone, with no speed asked: the gate still refuses standing.
         assert_eq!(moving_seconds(&trajectory(960, 960, standing), 0.0, 1), 0.0);
+    }
+
+    #[test]
+    fn with_a_speed_cap_a_sprint_cannot_make_up_for_a_slow_start() {
+        let c = WalkDistanceConfig { stride_cap: 0.0, ..WalkDistanceConfig::default() };
+        let capped = WalkDistanceConfig { speed_cap: 0.6, ..c.clone() };
+        // Under the cap all run: the capped distance is the upright one.
+        let steady = walking(0.5, 1.0);
+        assert!((speed_capped_distance(&steady, &capped) - upright_distance(&steady, &c)).abs() < 1e-9);
+        // Standing 4 s, then 2 m/s for 4 s: 7.98 m, of which 0.6 m a second count.
+        let late = trajectory(960, 960, |i| StepRecord {
+            torso_x: i.saturating_sub(480) as f64 * 2.0 / 120.0,
+            torso_z: 1.05,
+            ..StepRecord::default()
+        });
+        let upright = upright_distance(&late, &c);
+        assert!((upright - 479.0 * 2.0 / 120.0).abs() < 1e-9, "{upright}");
+        let counted = speed_capped_distance(&late, &capped);
+        assert!((counted - 0.6 * 4.0).abs() < 1e-9, "{counted}");
+        assert!((walk_distance(&late, &c) - walk_distance(&late, &capped) - (upright - counted)).abs() < 1e-9);
+        // So the steady walker, 4 m in all, now scores above the late sprinter, not below.
+        assert!(walk_distance(&steady, &capped) > walk_distance(&late, &capped));
+        assert!(walk_distance(&steady, &c) < walk_distance(&late, &c));
+        // A fall after 2.5 s at 1.2 m/s: two whole seconds and half a second's share.
+        let fell = trajectory(300, 960, |i| StepRecord {
+            torso_x: i as f64 * 1.2 / 120.0,
+            torso_z: 1.05,
+            ..StepRecord::default()
+        });
+        assert!((speed_capped_distance(&fell, &capped) - 0.6 * 2.5).abs() < 1e-9);
+        // Backward seconds count in full.
+        let back = trajectory(240, 960, |i| StepRecord {
+            torso_x: -(i as f64) * 0.3 / 120.0,
+            torso_z: 1.05,
+            ..StepRecord::default()
+        });
+        assert!((speed_capped_distance(&back, &capped) - upright_distance(&back, &c)).abs() < 1e-9);
     }
 
     #[test]
