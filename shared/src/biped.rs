@@ -419,9 +419,9 @@ pub struct WalkDistanceConfig {
     pub stride_cap: f64,
     /// Distance counted per second (m/s; 0: no cap): each whole second of the upright
     /// stretch adds at most this much forward progress (a last, partial second its share).
-    /// Without it going faster always pays more than the survival a fall costs, so runs
-    /// trade falls for speed; with it a second lost at the start or to a fall cannot be
-    /// made up by a sprint, and speed above the cap earns nothing.
+    /// Without it a faster walk that falls can outscore a slower one that does not (the
+    /// walking runs traded falls for speed); with it a second lost at the start or to a
+    /// fall cannot be made up by a sprint, and speed above the cap earns nothing.
     pub speed_cap: f64,
 }
 
