@@ -147,24 +147,30 @@ fn alternating_steps(records: &[StepRecord]) -> impl Iterator<Item = (usize, usi
     })
 }
 
+/// Upright, as the walking objective counts it: |pitch| and torso height within bounds.
+fn is_upright(r: &StepRecord, c: &WalkDistanceConfig) -> bool {
+    r.pitch.abs() < c.upright_pitch && r.torso_z > c.upright_height
+}
+
+/// Step records in one whole second: the seconds that the survival gates and the speed
+/// cap count are the same ones.
+fn records_per_second(t: &Trajectory) -> usize {
+    (1.0 / t.dt).round().max(1.0) as usize
+}
+
 /// Forward distance of the torso at the last step the robot was upright.
 pub fn upright_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
-    t.records
-        .iter()
-        .rev()
-        .find(|r| r.pitch.abs() < c.upright_pitch && r.torso_z > c.upright_height)
-        .map_or(0.0, |r| r.torso_x - t.start_x)
+    t.records.iter().rev().find(|r| is_upright(r, c)).map_or(0.0, |r| r.torso_x - t.start_x)
 }
 
 /// [`upright_distance`] with each whole second's progress counted up to `speed_cap` m/s
 /// (the last, partial second up to its share); backward seconds count in full. With no
 /// second over the cap it is the upright distance (up to rounding).
 pub fn speed_capped_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
-    let Some(last) = t.records.iter().rposition(|r| r.pitch.abs() < c.upright_pitch && r.torso_z > c.upright_height)
-    else {
+    let Some(last) = t.records.iter().rposition(|r| is_upright(r, c)) else {
         return 0.0;
     };
-    let per_second = (1.0 / t.dt).round().max(1.0) as usize;
+    let per_second = records_per_second(t);
     let mut from = t.start_x;
     let mut distance = 0.0;
     for second in t.records[..=last].chunks(per_second) {
@@ -203,7 +209,7 @@ pub fn walk_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
 /// [`steps_per_leg`] counts them) were taken: the survival a walking objective counts
 /// when standing, or shuffling one foot, must not pay.
 pub fn moving_seconds(t: &Trajectory, speed: f64, steps: u32) -> f64 {
-    let per_second = (1.0 / t.dt).round().max(1.0) as usize;
+    let per_second = records_per_second(t);
     let mut taken = vec![0u32; t.records.len() / per_second + 1];
     for (i, _) in alternating_steps(&t.records) {
         taken[i / per_second] += 1;
