@@ -62,6 +62,15 @@ impl Client {
             .into_inner())
     }
 
+    /// Sets an experiment's `budget.generations` (see `ExtendExperiment`).
+    pub async fn extend(&mut self, id: &str, generations: u64) -> anyhow::Result<v1::Experiment> {
+        let request = self.req(v1::ExtendExperimentRequest { experiment_id: id.into(), generations });
+        match self.inner.extend_experiment(request).await {
+            Ok(r) => Ok(r.into_inner()),
+            Err(s) => bail!("refused ({:?}): {}", s.code(), s.message()),
+        }
+    }
+
     pub async fn best(&mut self, id: &str) -> anyhow::Result<v1::GenomeRecord> {
         Ok(self
             .inner

@@ -151,6 +151,55 @@ pub async fn run_embedded(
     Ok(summaries.remove(0))
 }
 
+/// `coordinator extend DIR`: the experiment of a `coordinator run` results folder (its
+/// store in `dir/store`) given `generations` in all and run on by an embedded cluster of
+/// `workers` in-process workers, from where it stopped; the results folder is written
+/// again. The same generations, bit for bit, as a run submitted with that budget.
+pub async fn extend_embedded(
+    dir: &Path,
+    generations: u64,
+    workers: usize,
+    threads: Option<usize>,
+    gif_generations: Option<&[u64]>,
+) -> anyhow::Result<serde_json::Value> {
+    let data = dir.join("store");
+    if !data.join("neatwalk.sqlite").is_file() {
+        bail!("{}: no store there: give the results folder of a `coordinator run` (it holds store/)", dir.display());
+    }
+    let (cluster, _) = Embedded::start_with_workers(&data, workers, threads).await?;
+    let ran = async {
+        let mut client = cluster.client().await?;
+        let listed = client.list().await?;
+        let [only] = listed.as_slice() else {
+            bail!(
+                "{} holds {} experiments, not one: extend one of them on a served coordinator (--addr)",
+                data.display(),
+                listed.len()
+            );
+        };
+        let id = only.experiment_id.clone();
+        client.extend(&id, generations).await?;
+        let end = client.watch(&id, false).await?;
+        Ok((id, end))
+    }
+    .await;
+    cluster.shutdown().await;
+    let (id, end) = ran?;
+    // The gait GIFs are of generations chosen by the run's length: the old ones go.
+    for entry in std::fs::read_dir(dir)?.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if name.starts_with("gait-gen-") && name.ends_with(".gif") {
+            std::fs::remove_file(entry.path())?;
+        }
+    }
+    let summary = crate::results::write(&data, &id, dir, gif_generations)?;
+    if end.state != v1::ExperimentState::Finished as i32 {
+        bail!("experiment {id} ended as {:?}: {}", v1::ExperimentState::try_from(end.state), end.error);
+    }
+    Ok(summary)
+}
+
 /// Several experiments on one embedded cluster, all submitted at once so the workers
 /// never wait between them; each `(source, out)` gets its results folder. The store is
 /// `data` (emptied first). Callers validate the sources first (`run` parses its file,

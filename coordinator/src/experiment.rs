@@ -227,6 +227,17 @@ pub fn with_initial_population(source: &str, population_json: &str) -> Result<St
     Ok(toml::to_string(&table).expect("a TOML table serialises"))
 }
 
+/// An experiment file with `budget.generations` set, every other key kept (comments and
+/// layout are not kept: the file is written anew). `generations` names the error of a
+/// value TOML cannot hold; the budget's own checks name `budget.generations`.
+pub fn with_generations(source: &str, generations: u64) -> Result<String, ConfigError> {
+    let n = i64::try_from(generations)
+        .map_err(|_| ConfigError::new("generations", format!("{generations} is more than a TOML integer holds")))?;
+    let mut table = parse_table(source)?;
+    crate::sweep::set_path(&mut table, "budget.generations", toml::Value::Integer(n))?;
+    Ok(toml::to_string(&table).expect("a TOML table serialises"))
+}
+
 /// Where a relative `task.urdf` is read from, and which paths are allowed.
 #[derive(Debug, Clone, Copy)]
 pub enum UrdfSource<'a> {
@@ -539,6 +550,25 @@ mod tests {
 
     const XOR: &str =
         "[experiment]\ntask = \"xor\"\nseed = 1\n[budget]\ngenerations = 10\n[neat]\npreset = \"canonical\"\n";
+
+    #[test]
+    fn with_generations_changes_the_budget_and_nothing_else() {
+        let walk = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../assets/experiments/walk-mirrored-ep8.toml"
+        ))
+        .unwrap();
+        let before = Experiment::parse(&walk).unwrap();
+        let mut after = Experiment::parse(&with_generations(&walk, 57).unwrap()).unwrap();
+        assert_eq!(after.budget.generations, Some(57));
+        assert_ne!(after.source, before.source, "the file is written anew");
+        after.budget = before.budget.clone();
+        after.source = before.source.clone();
+        assert_eq!(after, before, "every other key, floats to the bit, is kept");
+        let key = |n: u64| Experiment::parse(&with_generations(XOR, n).unwrap()).unwrap_err().key;
+        assert_eq!(key(0), "budget.generations");
+        assert_eq!(with_generations(XOR, u64::MAX).unwrap_err().key, "generations");
+    }
 
     /// A temporary folder removed when the test ends.
     struct TempDir(std::path::PathBuf);

@@ -19,7 +19,7 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 #[command(name = "coordinator", version = concat!(env!("CARGO_PKG_VERSION"), " (", env!("NEATWALK_GIT_REV"), ")"), about = "neatwalk coordinator and client")]
 struct Cli {
     /// Coordinator address for client commands (default http://127.0.0.1:50051); given to
-    /// `evaluate`, it runs there instead of on an embedded coordinator.
+    /// `evaluate` or `extend`, they run there instead of on an embedded coordinator.
     #[arg(long, global = true, env = "NEATWALK_ADDR")]
     addr: Option<String>,
     /// PEM file of CA certificates to trust for an https:// --addr (besides the system's).
@@ -106,6 +106,26 @@ enum Command {
         /// Add a key to the grid: `--values neat.max_offspring=5,10,15` (TOML values).
         #[arg(long = "values")]
         values: Vec<String>,
+    },
+    /// Give an experiment more generations: a finished one runs on from where it stopped,
+    /// exactly as if it had been submitted with that budget. Without --addr, TARGET is a
+    /// `coordinator run` results folder, run on here with local workers and written again;
+    /// with --addr, an experiment id there.
+    Extend {
+        /// A `coordinator run` results folder (without --addr) or an experiment id (with it).
+        target: String,
+        /// The new `budget.generations`: the generations in all, not the number to add.
+        #[arg(long)]
+        generations: u64,
+        /// Embedded workers (without --addr).
+        #[arg(long, default_value_t = 2)]
+        workers: usize,
+        /// Threads per embedded worker (default: cores / workers).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Generations drawn as gait GIFs, e.g. `20,40,60,80` (default: 4 evenly spaced and the last).
+        #[arg(long, value_delimiter = ',')]
+        gif_generations: Option<Vec<u64>>,
     },
     /// Follow an experiment until it ends.
     Watch { id: String },
@@ -281,6 +301,24 @@ async fn main() -> anyhow::Result<()> {
                 let summaries = run_embedded_many(&runs, &out.join("store"), workers, threads, Some(&[])).await?;
                 print!("{}", neatwalk_coordinator::sweep::summary_table(&variants, &summaries));
                 eprintln!("results in {}/<setting>/seed-N", out.display());
+            }
+        }
+        Command::Extend { ref target, generations, workers, threads, ref gif_generations } => {
+            if cli.addr.is_some() {
+                let mut client = Client::connect(&addr, &token()?, cli.tls_ca.as_deref()).await?;
+                print_summary(&client.extend(target, generations).await?, false);
+            } else {
+                let dir = PathBuf::from(target);
+                let summary = neatwalk_coordinator::embedded::extend_embedded(
+                    &dir,
+                    generations,
+                    workers,
+                    threads,
+                    gif_generations.as_deref(),
+                )
+                .await?;
+                println!("{}", serde_json::to_string_pretty(&summary)?);
+                eprintln!("results in {}; open {} to see them", dir.display(), dir.join("report.html").display());
             }
         }
         Command::Watch { ref id } => {

@@ -678,6 +678,38 @@ impl v1::experiment_service_server::ExperimentService for Coordinator {
         }
     }
 
+    async fn extend_experiment(
+        &self,
+        request: Request<v1::ExtendExperimentRequest>,
+    ) -> Result<Response<v1::Experiment>, Status> {
+        let v1::ExtendExperimentRequest { experiment_id: id, generations } = request.into_inner();
+        self.started(&id).await?;
+        let source = {
+            let state = self.lock();
+            if let Some(broken) = state.broken.get(&id) {
+                return Err(Status::failed_precondition(format!(
+                    "experiment {id} failed ({}): it cannot be extended",
+                    broken.error
+                )));
+            }
+            state.core.run(&id).map(|r| r.experiment.source.clone()).ok_or_else(|| not_found(&id))?
+        };
+        // The file is parsed again (a seed population's genomes with it): off the runtime.
+        let extended = tokio::task::spawn_blocking(move || {
+            let source = crate::experiment::with_generations(&source, generations).map_err(invalid)?;
+            Experiment::parse(&source).map_err(invalid)
+        })
+        .await
+        .map_err(|e| Status::internal(format!("extend: {e}")))??;
+        match self.event(|core, now| core.extend(&id, extended, now)) {
+            Ok(summary) => Ok(Response::new(summary_proto(&summary))),
+            Err(Refusal::NotFound(_)) => Err(not_found(&id)),
+            Err(Refusal::Invalid(why)) => Err(Status::invalid_argument(why)),
+            Err(Refusal::Precondition(why)) => Err(Status::failed_precondition(why)),
+            Err(other) => Err(Status::internal(other.to_string())),
+        }
+    }
+
     async fn get_best_genome(
         &self,
         request: Request<v1::GetBestGenomeRequest>,

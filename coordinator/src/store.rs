@@ -268,6 +268,12 @@ impl Store {
                     params![experiment, g],
                 )?;
             }
+            StoreWrite::Extend { id, source } => {
+                tx.execute(
+                    "UPDATE experiments SET source = ?2, state = 'running', error = '' WHERE id = ?1",
+                    params![id, source],
+                )?;
+            }
             StoreWrite::Bench { identity, reason } => {
                 tx.execute(
                     "INSERT OR IGNORE INTO benched (identity, reason) VALUES (?1, ?2)",

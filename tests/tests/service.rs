@@ -292,6 +292,66 @@ fn a_killed_coordinator_resumes_identically() {
     assert_eq!(outcome(&c.report(&id).unwrap()).unwrap(), reference);
 }
 
+#[test]
+fn a_finished_run_extended_after_a_restart_is_the_longer_run() {
+    let reference = clean_run("extend-ref", STAND, 1);
+    let mut c = Cluster::new("extend");
+    c.start_coordinator().unwrap();
+    c.add_worker(2).unwrap();
+    let id = c.submit(&STAND.replace("generations = 6", "generations = 3")).unwrap();
+    c.wait_finished(&id, LONG).unwrap();
+    // The finished run comes back from the store, its engine past its last generation.
+    drop(c.coordinator.take());
+    c.start_coordinator().unwrap();
+    let refused = |args: &[&str]| {
+        let out = c.cli(args).unwrap();
+        assert!(!out.status.success(), "{args:?} was accepted");
+        String::from_utf8_lossy(&out.stderr).to_string()
+    };
+    let e = refused(&["extend", &id, "--generations", "3"]);
+    assert!(e.contains("InvalidArgument") && e.contains("generations: 3 is not past the 3 generations done"), "{e}");
+    let e = refused(&["extend", "exp-9999", "--generations", "9"]);
+    assert!(e.contains("NotFound"), "{e}");
+    let out = c.cli(&["extend", &id, "--generations", "6"]).unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    c.wait_finished(&id, LONG).unwrap();
+    assert_eq!(c.status(&id).unwrap()["generations_done"], 6);
+    assert_eq!(outcome(&c.report(&id).unwrap()).unwrap(), reference, "the same six generations, bit for bit");
+    // A cancelled run stays cancelled.
+    let cancelled = c.submit(STAND).unwrap();
+    assert!(c.cli(&["cancel", &cancelled]).unwrap().status.success());
+    let e = refused(&["extend", &cancelled, "--generations", "9"]);
+    assert!(e.contains("FailedPrecondition") && e.contains("is cancelled"), "{e}");
+}
+
+#[test]
+fn extend_runs_a_results_folder_on_and_writes_it_again() {
+    let dir = neatwalk_tests::scratch("extend-embedded");
+    let coordinator = |args: &[&str]| {
+        let out = std::process::Command::new(neatwalk_tests::bin("coordinator"))
+            .args(args)
+            .env("RUST_LOG", "error")
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    };
+    let file = |name: &str, generations: u64| {
+        let path = dir.join(name);
+        std::fs::write(&path, XOR.replace("generations = 15", &format!("generations = {generations}"))).unwrap();
+        path.to_str().unwrap().to_string()
+    };
+    let (long, short) = (dir.join("long"), dir.join("short"));
+    coordinator(&["run", &file("long.toml", 9), "--out", long.to_str().unwrap()]);
+    coordinator(&["run", &file("short.toml", 4), "--out", short.to_str().unwrap()]);
+    coordinator(&["extend", short.to_str().unwrap(), "--generations", "9", "--workers", "3"]);
+    assert_eq!(outcome(&short).unwrap(), outcome(&long).unwrap());
+    let read = |d: &std::path::Path, f: &str| std::fs::read_to_string(d.join(f)).unwrap();
+    assert_eq!(read(&short, "population-final.json"), read(&long, "population-final.json"));
+    let summary: serde_json::Value = serde_json::from_str(&read(&short, "summary.json")).unwrap();
+    assert_eq!(summary["generations"], 9, "{summary}");
+    assert!(read(&short, "experiment.toml").contains("generations = 9"));
+}
+
 fn runtime() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap()
 }

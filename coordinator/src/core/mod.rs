@@ -169,6 +169,11 @@ pub enum StoreWrite {
         identity: String,
         reason: String,
     },
+    /// The experiment file with a new budget; the experiment runs again.
+    Extend {
+        id: String,
+        source: String,
+    },
 }
 
 /// A finished generation as stored: its record, the engine state with its fitnesses,
@@ -203,6 +208,12 @@ pub enum Refusal {
     Domain { theirs: String, ours: String },
     #[error("benched: {0}")]
     Benched(String),
+    /// A call whose argument is wrong (the text names it).
+    #[error("{0}")]
+    Invalid(String),
+    /// A call the experiment's state does not allow (the text says why).
+    #[error("{0}")]
+    Precondition(String),
 }
 
 /// A run as the store holds it, parsed, for [`Core::restore`].
@@ -310,6 +321,56 @@ impl Core {
             self.drop_leases(|l| l.experiment == id);
             self.dispatch(now);
         }
+        Ok(self.runs[id].summary())
+    }
+
+    /// Gives a finished or running run the budget of `extended` (its experiment with a
+    /// new `budget.generations`, past the generations done). A finished run opens its next
+    /// generation: its engine advanced past its last generation when it closed it (or, in
+    /// a restored run, when it was restored), so it runs on exactly as if the budget had
+    /// been this from the start.
+    pub fn extend(&mut self, id: &str, extended: Experiment, now: Instant) -> Result<RunSummary, Refusal> {
+        let run = self.runs.get_mut(id).ok_or_else(|| Refusal::NotFound(id.to_string()))?;
+        let done = run.history.len() as u64;
+        match &run.state {
+            RunState::Running | RunState::Finished => {}
+            other => {
+                return Err(Refusal::Precondition(format!(
+                    "experiment {id} is {}: only a running or finished experiment can be extended",
+                    other.as_str()
+                )));
+            }
+        }
+        match extended.budget.generations {
+            Some(g) if g > done => {}
+            g => {
+                return Err(Refusal::Invalid(format!(
+                    "generations: {} is not past the {done} generations done",
+                    g.map_or("none".to_string(), |g| g.to_string())
+                )));
+            }
+        }
+        let target = extended.budget.fitness_target;
+        if target.zip(run.best_fitness).is_some_and(|(t, f)| f == t || run.better(f, t)) {
+            return Err(Refusal::Precondition(format!(
+                "experiment {id} reached its budget.fitness_target ({}): more generations would stop at once",
+                target.expect("zipped")
+            )));
+        }
+        // A running run may be advancing a closed generation off the core: `advanced`
+        // checks the budget it finds then, the new one.
+        let reopened = run.state == RunState::Finished;
+        run.experiment = extended;
+        self.effects
+            .push(Effect::Persist(StoreWrite::Extend { id: id.to_string(), source: run.experiment.source.clone() }));
+        if reopened {
+            run.state = RunState::Running;
+            run.open_generation(now);
+            let generations = run.experiment.budget.generations;
+            tracing::info!(experiment = id, done, generations, "experiment extended");
+            self.effects.push(Effect::Publish(id.to_string(), RunEvent::State(run.summary())));
+        }
+        self.dispatch(now);
         Ok(self.runs[id].summary())
     }
 

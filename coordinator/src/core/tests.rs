@@ -721,3 +721,65 @@ fn a_curriculum_sends_each_generation_its_task_weakest_first_then_the_full_one()
     let full: neatwalk_eval::registry::TaskConfig = toml::from_str(&h.run(&id).task_toml).unwrap();
     assert_eq!(full, h.run(&id).experiment.task);
 }
+
+/// The XOR experiment with `generations` in its budget.
+fn budget(generations: u64) -> Experiment {
+    Experiment::parse(&crate::experiment::with_generations(XOR, generations).unwrap()).unwrap()
+}
+
+#[test]
+fn an_extended_run_runs_on_as_if_its_budget_had_been_that_from_the_start() {
+    let straight = engine_outcome(&experiment(""));
+    assert_eq!(straight.len(), 6);
+    let mut h = Harness::new(500);
+    h.connect(1, "w1", Policy::Honest).unwrap();
+    h.connect(2, "w2", Policy::Honest).unwrap();
+    let id = h.submit(budget(3));
+    h.finish(&id, 10_000);
+    assert_eq!(h.run(&id).state, RunState::Finished);
+    assert_eq!(h.outcome(&id), straight[..3]);
+    let summary = h.core.extend(&id, budget(6), h.now).unwrap();
+    assert_eq!((summary.state, summary.generations_done, summary.generations_budget), (RunState::Running, 3, 6));
+    h.collect();
+    h.finish(&id, 10_000);
+    assert_eq!(h.run(&id).state, RunState::Finished);
+    assert_eq!(h.outcome(&id), straight, "generations 3-5 are the straight run's, bit for bit");
+    // The new budget is stored before the generations it pays for.
+    let extend = h
+        .writes
+        .iter()
+        .position(|w| matches!(w, StoreWrite::Extend { source, .. } if source.contains("generations = 6")));
+    let fourth = h.writes.iter().position(|w| matches!(w, StoreWrite::FinishGeneration(f) if f.record.generation == 3));
+    assert!(extend.unwrap() < fourth.unwrap());
+    // Extending a running run only moves its end.
+    let id = h.submit(budget(2));
+    h.core.extend(&id, budget(4), h.now).unwrap();
+    h.collect();
+    h.finish(&id, 10_000);
+    assert_eq!(h.outcome(&id), straight[..4]);
+}
+
+#[test]
+fn an_extension_is_refused_with_the_reason() {
+    let mut h = Harness::new(500);
+    h.connect(1, "w1", Policy::Honest).unwrap();
+    let id = h.submit(budget(2));
+    h.finish(&id, 10_000);
+    let refused = |h: &mut Harness, id: &str, e: Experiment| h.core.extend(id, e, h.now).unwrap_err();
+    assert_eq!(refused(&mut h, "exp-9999", budget(5)), Refusal::NotFound("exp-9999".into()));
+    for g in [1, 2] {
+        let why = refused(&mut h, &id, budget(g));
+        assert_eq!(why, Refusal::Invalid(format!("generations: {g} is not past the 2 generations done")));
+    }
+    // A target the run reached (XOR's fitness is never below 0): it would stop at once.
+    let with_target = XOR.replace("[neat]", "fitness_target = -1e9\n[neat]");
+    let reached = Experiment::parse(&crate::experiment::with_generations(&with_target, 5).unwrap()).unwrap();
+    assert!(matches!(refused(&mut h, &id, reached), Refusal::Precondition(w) if w.contains("budget.fitness_target")));
+    let cancelled = h.submit(budget(4));
+    h.core.cancel(&cancelled, h.now).unwrap();
+    h.collect();
+    let why = refused(&mut h, &cancelled, budget(8));
+    assert!(matches!(&why, Refusal::Precondition(w) if w.contains("is cancelled")), "{why}");
+    assert_eq!(h.run(&id).state, RunState::Finished, "a refusal changes nothing");
+    assert!(!h.writes.iter().any(|w| matches!(w, StoreWrite::Extend { .. })));
+}
