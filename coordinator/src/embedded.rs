@@ -5,7 +5,7 @@
 use crate::auth::Tokens;
 use crate::client::Client;
 use crate::server::{ServeOptions, serve};
-use anyhow::bail;
+use anyhow::{Context, bail};
 use neatwalk_proto::v1;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -151,53 +151,117 @@ pub async fn run_embedded(
     Ok(summaries.remove(0))
 }
 
-/// `coordinator extend DIR`: the experiment of a `coordinator run` results folder (its
-/// store in `dir/store`) given `generations` in all and run on by an embedded cluster of
-/// `workers` in-process workers, from where it stopped; the results folder is written
-/// again. The same generations, bit for bit, as a run submitted with that budget.
+/// `coordinator extend DIR`: every experiment of a `coordinator run` or `coordinator sweep`
+/// output folder (its store in `dir/store`) given `generations` in all and run on by an
+/// embedded cluster of `workers` in-process workers, all at once, from where they stopped;
+/// each results folder is written again (a sweep's without gait GIFs unless
+/// `gif_generations` asks). The same generations, bit for bit, as runs submitted with
+/// that budget.
 pub async fn extend_embedded(
     dir: &Path,
     generations: u64,
     workers: usize,
     threads: Option<usize>,
     gif_generations: Option<&[u64]>,
-) -> anyhow::Result<serde_json::Value> {
+) -> anyhow::Result<Vec<ExtendedRun>> {
     let data = dir.join("store");
     if !data.join("neatwalk.sqlite").is_file() {
-        bail!("{}: no store there: give the results folder of a `coordinator run` (it holds store/)", dir.display());
+        bail!(
+            "{}: no store there: give the output folder of `coordinator run` or `sweep` (it holds store/)",
+            dir.display()
+        );
     }
+    let folders = results_folders(dir)?;
     let (cluster, _) = Embedded::start_with_workers(&data, workers, threads).await?;
     let ran = async {
         let mut client = cluster.client().await?;
-        let listed = client.list().await?;
-        let [only] = listed.as_slice() else {
-            bail!(
-                "{} holds {} experiments, not one: extend one of them on a served coordinator (--addr)",
-                data.display(),
-                listed.len()
-            );
-        };
-        let id = only.experiment_id.clone();
-        client.extend(&id, generations).await?;
-        let end = client.watch(&id, false).await?;
-        Ok((id, end))
+        // Every run is extended before any is watched, so the workers never wait between them.
+        for f in &folders {
+            client.extend(&f.id, generations).await?;
+        }
+        let mut ends = Vec::new();
+        for f in &folders {
+            ends.push(client.watch(&f.id, false).await?);
+        }
+        anyhow::Ok(ends)
     }
     .await;
     cluster.shutdown().await;
-    let (id, end) = ran?;
-    // The gait GIFs are of generations chosen by the run's length: the old ones go.
-    for entry in std::fs::read_dir(dir)?.flatten() {
-        let name = entry.file_name();
-        let name = name.to_string_lossy();
-        if name.starts_with("gait-gen-") && name.ends_with(".gif") {
-            std::fs::remove_file(entry.path())?;
+    let ends = ran?;
+    let mut runs = Vec::new();
+    for (ResultsFolder { id, folder, sweep }, end) in folders.into_iter().zip(ends) {
+        // The gait GIFs are of generations chosen by the run's length: the old ones go.
+        for entry in std::fs::read_dir(&folder)?.flatten() {
+            let name = entry.file_name();
+            let name = name.to_string_lossy();
+            if name.starts_with("gait-gen-") && name.ends_with(".gif") {
+                std::fs::remove_file(entry.path())?;
+            }
+        }
+        // A sweep draws no gait GIFs (see `coordinator sweep`) unless asked to.
+        let gifs = if sweep.is_some() { gif_generations.or(Some(&[])) } else { gif_generations };
+        let summary = crate::results::write(&data, &id, &folder, gifs)?;
+        if end.state != v1::ExperimentState::Finished as i32 {
+            bail!("experiment {id} ended as {:?}: {}", v1::ExperimentState::try_from(end.state), end.error);
+        }
+        runs.push(ExtendedRun { folder, sweep, summary });
+    }
+    Ok(runs)
+}
+
+/// A results folder `extend` wrote again.
+pub struct ExtendedRun {
+    pub folder: PathBuf,
+    /// A sweep's run: its setting (as its folder is named) and seed.
+    pub sweep: Option<(String, u64)>,
+    /// Its new `summary.json`.
+    pub summary: serde_json::Value,
+}
+
+/// A results folder and the experiment whose folder it is.
+struct ResultsFolder {
+    id: String,
+    folder: PathBuf,
+    sweep: Option<(String, u64)>,
+}
+
+/// The results folders of a `run` output folder (`dir` itself) or a `sweep` one
+/// (`dir/SETTING/seed-N`, in the sweep's order), each with the experiment id its
+/// `summary.json` names.
+fn results_folders(dir: &Path) -> anyhow::Result<Vec<ResultsFolder>> {
+    let id_of = |folder: &Path| -> anyhow::Result<String> {
+        let path = folder.join("summary.json");
+        let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        let summary: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+        summary["experiment_id"]
+            .as_str()
+            .map(str::to_string)
+            .with_context(|| format!("{}: no experiment_id", path.display()))
+    };
+    if dir.join("summary.json").is_file() {
+        return Ok(vec![ResultsFolder { id: id_of(dir)?, folder: dir.to_path_buf(), sweep: None }]);
+    }
+    let mut runs = Vec::new();
+    for setting in std::fs::read_dir(dir)?.flatten().filter(|e| e.path().is_dir()) {
+        let name = setting.file_name().to_string_lossy().to_string();
+        for run in std::fs::read_dir(setting.path())?.flatten().map(|e| e.path()) {
+            let seed = run.file_name().and_then(|n| n.to_str()?.strip_prefix("seed-")?.parse::<u64>().ok());
+            if let Some(seed) = seed.filter(|_| run.join("summary.json").is_file()) {
+                runs.push((name.clone(), seed, run));
+            }
         }
     }
-    let summary = crate::results::write(&data, &id, dir, gif_generations)?;
-    if end.state != v1::ExperimentState::Finished as i32 {
-        bail!("experiment {id} ended as {:?}: {}", v1::ExperimentState::try_from(end.state), end.error);
+    if runs.is_empty() {
+        bail!("{}: no results folder of `coordinator run` or `sweep` here (none has a summary.json)", dir.display());
     }
-    Ok(summary)
+    let mut folders = runs
+        .into_iter()
+        .map(|(setting, seed, folder)| Ok(ResultsFolder { id: id_of(&folder)?, folder, sweep: Some((setting, seed)) }))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    // Ids are numbered in submission order, which is the sweep's own order.
+    folders.sort_by(|a, b| (a.id.len(), &a.id).cmp(&(b.id.len(), &b.id)));
+    Ok(folders)
 }
 
 /// Several experiments on one embedded cluster, all submitted at once so the workers

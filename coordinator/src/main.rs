@@ -108,11 +108,11 @@ enum Command {
         values: Vec<String>,
     },
     /// Give an experiment more generations: a finished one runs on from where it stopped,
-    /// exactly as if it had been submitted with that budget. Without --addr, TARGET is a
-    /// `coordinator run` results folder, run on here with local workers and written again;
-    /// with --addr, an experiment id there.
+    /// exactly as if it had been submitted with that budget. Without --addr, TARGET is the
+    /// output folder of `coordinator run` or `sweep`, run on here with local workers and
+    /// written again; with --addr, an experiment id there.
     Extend {
-        /// A `coordinator run` results folder (without --addr) or an experiment id (with it).
+        /// A `run` or `sweep` output folder (without --addr) or an experiment id (with it).
         target: String,
         /// The new `budget.generations`: the generations in all, not the number to add.
         #[arg(long)]
@@ -299,7 +299,8 @@ async fn main() -> anyhow::Result<()> {
                     variants.iter().map(|v| (v.source.clone(), out.join(v.dir()))).collect();
                 // No gait GIFs: a sweep is read from its curves (`coordinator compare`).
                 let summaries = run_embedded_many(&runs, &out.join("store"), workers, threads, Some(&[])).await?;
-                print!("{}", neatwalk_coordinator::sweep::summary_table(&variants, &summaries));
+                let table: Vec<(&str, u64)> = variants.iter().map(|v| (v.setting.as_str(), v.seed)).collect();
+                print!("{}", neatwalk_coordinator::sweep::summary_table(&table, &summaries));
                 eprintln!("results in {}/<setting>/seed-N", out.display());
             }
         }
@@ -309,7 +310,7 @@ async fn main() -> anyhow::Result<()> {
                 print_summary(&client.extend(target, generations).await?, false);
             } else {
                 let dir = PathBuf::from(target);
-                let summary = neatwalk_coordinator::embedded::extend_embedded(
+                let runs = neatwalk_coordinator::embedded::extend_embedded(
                     &dir,
                     generations,
                     workers,
@@ -317,8 +318,18 @@ async fn main() -> anyhow::Result<()> {
                     gif_generations.as_deref(),
                 )
                 .await?;
-                println!("{}", serde_json::to_string_pretty(&summary)?);
-                eprintln!("results in {}; open {} to see them", dir.display(), dir.join("report.html").display());
+                let table: Vec<(&str, u64)> =
+                    runs.iter().filter_map(|r| r.sweep.as_ref()).map(|(s, n)| (s.as_str(), *n)).collect();
+                if table.is_empty() {
+                    for r in &runs {
+                        println!("{}", serde_json::to_string_pretty(&r.summary)?);
+                    }
+                    eprintln!("results in {}; open {} to see them", dir.display(), dir.join("report.html").display());
+                } else {
+                    let summaries: Vec<serde_json::Value> = runs.iter().map(|r| r.summary.clone()).collect();
+                    print!("{}", neatwalk_coordinator::sweep::summary_table(&table, &summaries));
+                    eprintln!("results in {}/<setting>/seed-N", dir.display());
+                }
             }
         }
         Command::Watch { ref id } => {

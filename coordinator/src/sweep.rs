@@ -190,21 +190,22 @@ fn folder_safe(setting: &str) -> String {
     setting.chars().map(|c| if c.is_ascii_alphanumeric() || "._=+,-".contains(c) { c } else { '_' }).collect()
 }
 
-/// The table `coordinator sweep` prints: per variant its best fitness, then per setting
-/// the median and range over seeds. `summaries` are the variants' `summary.json`s.
-pub fn summary_table(variants: &[Variant], summaries: &[serde_json::Value]) -> String {
+/// The table `coordinator sweep` (and `extend` of a sweep's folder) prints: per run (its
+/// setting and seed) its best fitness, then per setting the median and range over seeds.
+/// `summaries` are the runs' `summary.json`s.
+pub fn summary_table(runs: &[(&str, u64)], summaries: &[serde_json::Value]) -> String {
     use std::fmt::Write as _;
     let best = |s: &serde_json::Value| s["best_fitness"].as_f64().unwrap_or(f64::NAN);
     let mut table = format!("{:<40} {:>6} {:>12} {:>10}\n", "setting", "seed", "best", "best gen");
-    for (v, s) in variants.iter().zip(summaries) {
-        let _ = writeln!(table, "{:<40} {:>6} {:>12.4} {:>10}", v.setting, v.seed, best(s), s["best_generation"]);
+    for ((setting, seed), s) in runs.iter().zip(summaries) {
+        let _ = writeln!(table, "{setting:<40} {seed:>6} {:>12.4} {:>10}", best(s), s["best_generation"]);
     }
     let _ = writeln!(table, "\n{:<40} {:>6} {:>12} {:>12} {:>12}", "setting", "runs", "median best", "min", "max");
-    let mut settings: Vec<&str> = variants.iter().map(|v| v.setting.as_str()).collect();
+    let mut settings: Vec<&str> = runs.iter().map(|r| r.0).collect();
     settings.dedup();
     for setting in settings {
         let values: Vec<f64> =
-            variants.iter().zip(summaries).filter(|(v, _)| v.setting == setting).map(|(_, s)| best(s)).collect();
+            runs.iter().zip(summaries).filter(|(r, _)| r.0 == setting).map(|(_, s)| best(s)).collect();
         let (lo, hi) = values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
         let median = crate::bench::median(&values);
         let _ = writeln!(table, "{setting:<40} {:>6} {median:>12.4} {lo:>12.4} {hi:>12.4}", values.len());
@@ -244,7 +245,8 @@ mod tests {
             .iter()
             .map(|b| serde_json::json!({"best_fitness": b, "best_generation": 2}))
             .collect();
-        let table = summary_table(&v, &summaries);
+        let runs: Vec<(&str, u64)> = v.iter().map(|v| (v.setting.as_str(), v.seed)).collect();
+        let table = summary_table(&runs, &summaries);
         let rows: Vec<Vec<&str>> = table.lines().map(|l| l.split_whitespace().collect()).collect();
         assert_eq!(rows[1], ["max_offspring=5", "10", "1.0000", "2"]);
         assert_eq!(rows[4], ["max_offspring=15", "11", "20.0000", "2"]);

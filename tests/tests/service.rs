@@ -350,6 +350,27 @@ fn extend_runs_a_results_folder_on_and_writes_it_again() {
     let summary: serde_json::Value = serde_json::from_str(&read(&short, "summary.json")).unwrap();
     assert_eq!(summary["generations"], 9, "{summary}");
     assert!(read(&short, "experiment.toml").contains("generations = 9"));
+    // A sweep's folder: every run extended, each folder written again, the table printed.
+    let (long, short) = (dir.join("sweep-long"), dir.join("sweep-short"));
+    let sweep = |generations: u64, out: &std::path::Path| {
+        let name = format!("sweep-{generations}.toml");
+        coordinator(&["sweep", &file(&name, generations), "--seeds", "2", "--out", out.to_str().unwrap()]);
+    };
+    sweep(6, &long);
+    sweep(3, &short);
+    let out = std::process::Command::new(neatwalk_tests::bin("coordinator"))
+        .args(["extend", short.to_str().unwrap(), "--generations", "6"])
+        .env("RUST_LOG", "error")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let table = String::from_utf8_lossy(&out.stdout);
+    let rows: Vec<Vec<&str>> = table.lines().map(|l| l.split_whitespace().collect()).collect();
+    assert_eq!((rows[1][0], rows[1][1], rows[2][1]), ("base", "7", "8"), "{table}");
+    for seed in ["seed-7", "seed-8"] {
+        let (a, b) = (short.join("base").join(seed), long.join("base").join(seed));
+        assert_eq!(outcome(&a).unwrap(), outcome(&b).unwrap(), "{seed}");
+    }
 }
 
 fn runtime() -> tokio::runtime::Runtime {
