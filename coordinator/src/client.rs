@@ -133,7 +133,12 @@ impl Progress {
         Progress { bar, quiet, budget: 0, started: std::time::Instant::now(), seen: 0 }
     }
 
+    /// The budget, from a state change: the first comes after the replayed generations, so
+    /// the ETA's clock and count start there.
     fn budget(&mut self, generations: u64) {
+        if self.budget == 0 {
+            (self.started, self.seen) = (std::time::Instant::now(), 0);
+        }
         self.budget = generations;
         if let Some(bar) = &self.bar {
             if generations > 0 {
