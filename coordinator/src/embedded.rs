@@ -200,7 +200,7 @@ pub async fn extend_embedded(
         }
         // A sweep draws no gait GIFs (see `coordinator sweep`) unless asked to.
         let gifs = if sweep.is_some() { gif_generations.or(Some(&[])) } else { gif_generations };
-        let summary = crate::results::write(&data, &id, &folder, gifs)?;
+        let summary = crate::results::write_extended(&data, &id, &folder, gifs)?;
         if end.state != v1::ExperimentState::Finished as i32 {
             bail!("experiment {id} ended as {:?}: {}", v1::ExperimentState::try_from(end.state), end.error);
         }

@@ -27,6 +27,29 @@ pub fn write(
     out: &Path,
     gif_generations: Option<&[u64]>,
 ) -> anyhow::Result<serde_json::Value> {
+    write_folder(data_dir, experiment_id, out, gif_generations, false)
+}
+
+/// [`write`] for a run made longer (`coordinator extend`) into its own results folder: the
+/// generations validated there before keep their rows (see [`previous_validation`]), and
+/// only the new ones are validated. Only here: a folder written by another build, or from
+/// another store, is validated again by [`write`].
+pub fn write_extended(
+    data_dir: &Path,
+    experiment_id: &str,
+    out: &Path,
+    gif_generations: Option<&[u64]>,
+) -> anyhow::Result<serde_json::Value> {
+    write_folder(data_dir, experiment_id, out, gif_generations, true)
+}
+
+fn write_folder(
+    data_dir: &Path,
+    experiment_id: &str,
+    out: &Path,
+    gif_generations: Option<&[u64]>,
+    keep_validation: bool,
+) -> anyhow::Result<serde_json::Value> {
     let store = Store::open(data_dir)?;
     let stored = store
         .experiments()?
@@ -37,6 +60,7 @@ pub fn write(
     // builds its own: it may have conditions of its own).
     let experiment = crate::experiment::Experiment::parse(&stored.source).map_err(|e| anyhow::anyhow!("{e}"))?;
     let task = biped_task(&experiment, &experiment.task)?;
+    let previous = if keep_validation { previous_validation(out, &experiment) } else { Vec::new() };
     std::fs::create_dir_all(out.join("best"))?;
     std::fs::write(out.join("experiment.toml"), &stored.source)?;
     let generations: Vec<(GenerationRecord, BestRecord)> = store
@@ -85,7 +109,7 @@ pub fn write(
         std::fs::write(out.join("population-final.json"), serde_json::to_string(&genomes)?)?;
     }
     let candidates = validation_candidates(&store, experiment_id, &experiment, &generations)?;
-    let validation = validate(&experiment, &candidates)?;
+    let validation = validate(&experiment, &candidates, &previous)?;
     if let Some(v) = &validation {
         std::fs::write(out.join("validation.json"), serde_json::to_string_pretty(v)?)?;
         best_overall = candidates
@@ -140,8 +164,25 @@ pub fn write(
     Ok(summary)
 }
 
+/// The validation rows a results folder holds already, when they are this experiment's:
+/// its `experiment.toml` is `experiment` but for the budget (the run before it was
+/// extended), so the same candidate on the same episodes scores the same, bit for bit
+/// (JSON keeps every float exactly). Anything else, a missing or unreadable file
+/// included, gives none: they are validated again.
+fn previous_validation(out: &Path, experiment: &crate::experiment::Experiment) -> Vec<ValidationRow> {
+    let read = || -> anyhow::Result<Vec<ValidationRow>> {
+        let source = std::fs::read_to_string(out.join("experiment.toml"))?;
+        let mut old = crate::experiment::Experiment::parse(&source).map_err(|e| anyhow::anyhow!("{e}"))?;
+        (old.budget, old.source) = (experiment.budget.clone(), experiment.source.clone());
+        let v: Validation = serde_json::from_str(&std::fs::read_to_string(out.join("validation.json"))?)?;
+        let same = old == *experiment && v.episodes == experiment.evaluation.validation_episodes;
+        Ok(if same { v.rows } else { Vec::new() })
+    };
+    read().unwrap_or_default()
+}
+
 /// Every generation's candidates on the run's validation episodes, and the one chosen.
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Validation {
     pub episodes: u32,
     /// Candidates a generation (`validation_candidates`; fewer if its population is smaller).
@@ -163,7 +204,7 @@ impl Validation {
 }
 
 /// One candidate, scored on the validation episodes.
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ValidationRow {
     pub generation: u64,
     /// Its place in its generation by training fitness (0: the generation's best).
@@ -245,10 +286,12 @@ fn validation_candidates(
 /// candidates (`validation_candidates`: its best first) on V validation episodes
 /// (`seed::validation_seed`) under the experiment's `validation_task` conditions, the
 /// highest aggregate chosen. A genome met more than once (kept unchanged over
-/// generations) is run once.
+/// generations) is run once, and a candidate found in `previous` (the same generation,
+/// rank, genome and training fitness: see [`previous_validation`]) is not run again.
 pub fn validate(
     experiment: &crate::experiment::Experiment,
     candidates: &[Vec<BestRecord>],
+    previous: &[ValidationRow],
 ) -> anyhow::Result<Option<Validation>> {
     let episodes = experiment.evaluation.validation_episodes;
     if episodes == 0 || candidates.is_empty() {
@@ -262,8 +305,16 @@ pub fn validate(
     // The validation fitness and summary of each genome run.
     let mut seen: std::collections::HashMap<String, (f64, Summary)> = std::collections::HashMap::new();
     let mut rows = Vec::with_capacity(candidates.iter().map(Vec::len).sum());
+    let known: std::collections::HashMap<(u64, u32, u64), &ValidationRow> =
+        previous.iter().map(|r| ((r.generation, r.rank, r.genome_id), r)).collect();
     for these in candidates {
         for (rank, best) in these.iter().enumerate() {
+            if let Some(&old) = known.get(&(best.generation, rank as u32, best.genome_id))
+                && old.training_fitness.to_bits() == best.fitness.to_bits()
+            {
+                rows.push(old.clone());
+                continue;
+            }
             let key = serde_json::to_string(&best.genome)?;
             let (validation_fitness, summary) = match seen.get(&key) {
                 Some(scored) => scored.clone(),
@@ -658,7 +709,7 @@ mod tests {
             .collect();
         let run = |text: &str| {
             let e = crate::experiment::Experiment::parse(text).unwrap();
-            validate(&e, &candidates).unwrap().unwrap()
+            validate(&e, &candidates, &[]).unwrap().unwrap()
         };
         let own = run(stand);
         assert_eq!(own.rows.iter().map(|r| r.fell).collect::<Vec<_>>(), [0.0, 0.0], "it stands");
@@ -673,6 +724,15 @@ mod tests {
         assert!(own.rows[0].distance_median.abs() < 0.05, "{}", own.rows[0].distance_median);
         assert!(limp.rows[0].validation_fitness < own.rows[0].validation_fitness);
         assert_eq!((limp.episodes, limp.chosen_generation), (3, 0), "the earliest on a tie");
+        // Rows known from before are taken as they are; a row whose training fitness
+        // differs is not the same candidate and is run again.
+        let e = crate::experiment::Experiment::parse(stand).unwrap();
+        let mut known = own.rows.clone();
+        known[1].validation_fitness = 1e9;
+        let again = validate(&e, &candidates, &known).unwrap().unwrap();
+        assert_eq!((again.rows[1].validation_fitness, again.chosen_generation), (1e9, 1));
+        known[1].training_fitness = 2.0;
+        assert_eq!(validate(&e, &candidates, &known).unwrap().unwrap().rows, own.rows);
     }
 
     #[test]

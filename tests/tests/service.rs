@@ -350,6 +350,21 @@ fn extend_runs_a_results_folder_on_and_writes_it_again() {
     let summary: serde_json::Value = serde_json::from_str(&read(&short, "summary.json")).unwrap();
     assert_eq!(summary["generations"], 9, "{summary}");
     assert!(read(&short, "experiment.toml").contains("generations = 9"));
+    // With validation: the rows of the generations validated before are kept, the new
+    // ones added, and the file is the straight run's.
+    let stand = |name: &str, generations: u64| {
+        let path = dir.join(name);
+        std::fs::write(&path, STAND_EPISODES.replace("generations = 4", &format!("generations = {generations}")))
+            .unwrap();
+        path.to_str().unwrap().to_string()
+    };
+    let (long, short) = (dir.join("stand-long"), dir.join("stand-short"));
+    coordinator(&["run", &stand("stand-long.toml", 4), "--out", long.to_str().unwrap()]);
+    coordinator(&["run", &stand("stand-short.toml", 2), "--out", short.to_str().unwrap()]);
+    coordinator(&["extend", short.to_str().unwrap(), "--generations", "4"]);
+    assert_eq!(outcome(&short).unwrap(), outcome(&long).unwrap());
+    assert_eq!(read(&short, "validation.json"), read(&long, "validation.json"));
+    assert_eq!(read(&short, "best.json"), read(&long, "best.json"));
     // A sweep's folder: every run extended, each folder written again, the table printed.
     let (long, short) = (dir.join("sweep-long"), dir.join("sweep-short"));
     let sweep = |generations: u64, out: &std::path::Path| {
