@@ -190,14 +190,6 @@ pub async fn extend_embedded(
     let ends = ran?;
     let mut runs = Vec::new();
     for (ResultsFolder { id, folder, sweep }, end) in folders.into_iter().zip(ends) {
-        // The gait GIFs are of generations chosen by the run's length: the old ones go.
-        for entry in std::fs::read_dir(&folder)?.flatten() {
-            let name = entry.file_name();
-            let name = name.to_string_lossy();
-            if name.starts_with("gait-gen-") && name.ends_with(".gif") {
-                std::fs::remove_file(entry.path())?;
-            }
-        }
         // A sweep draws no gait GIFs (see `coordinator sweep`) unless asked to.
         let gifs = if sweep.is_some() { gif_generations.or(Some(&[])) } else { gif_generations };
         let summary = crate::results::write_extended(&data, &id, &folder, gifs)?;

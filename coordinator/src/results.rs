@@ -130,6 +130,15 @@ fn write_folder(
             count.saturating_sub(1)
         );
     }
+    // A folder written again (an extended run, a second report) may hold the GIFs of
+    // other generations: they go, so the folder shows this writing's only.
+    for entry in std::fs::read_dir(out)?.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if name.starts_with("gait-gen-") && name.ends_with(".gif") {
+            std::fs::remove_file(entry.path())?;
+        }
+    }
     let gifs = match &task {
         Some(task) => write_gaits(&experiment, task, &generations, &chosen, out)?,
         None => Vec::new(),
@@ -175,8 +184,7 @@ fn previous_validation(out: &Path, experiment: &crate::experiment::Experiment) -
         let mut old = crate::experiment::Experiment::parse(&source).map_err(|e| anyhow::anyhow!("{e}"))?;
         (old.budget, old.source) = (experiment.budget.clone(), experiment.source.clone());
         let v: Validation = serde_json::from_str(&std::fs::read_to_string(out.join("validation.json"))?)?;
-        let same = old == *experiment && v.episodes == experiment.evaluation.validation_episodes;
-        Ok(if same { v.rows } else { Vec::new() })
+        Ok(if old == *experiment { v.rows } else { Vec::new() })
     };
     read().unwrap_or_default()
 }
