@@ -23,6 +23,10 @@ pub struct Summary {
     pub episodes: usize,
     /// Episodes in which the robot fell.
     pub fell: usize,
+    /// When the falls came: the median seconds survived of the episodes that fell (`None`
+    /// without a fall). Set beside the training episode's length it tells falls the
+    /// training saw from falls after its horizon, which no training score paid for.
+    pub fall_seconds_median: Option<f64>,
     pub seconds_survived_min: f64,
     pub seconds_survived_median: f64,
     pub distance_min: f64,
@@ -77,9 +81,12 @@ pub fn summarise(episodes: &[Evaluation]) -> Summary {
     let q = |v: &[f64], p: f64| if v.is_empty() { f64::NAN } else { crate::episodes::quantile(v, p) };
     let (seconds, distance) = (metric("seconds_survived"), metric("distance"));
     let fits: Vec<f64> = episodes.iter().map(|e| e.fitness).collect();
+    let fell = metric("fell");
+    let fall_seconds: Vec<f64> = seconds.iter().zip(&fell).filter(|&(_, &f)| f > 0.5).map(|(&s, _)| s).collect();
     Summary {
         episodes: episodes.len(),
-        fell: metric("fell").iter().filter(|&&f| f > 0.5).count(),
+        fell: fall_seconds.len(),
+        fall_seconds_median: (!fall_seconds.is_empty()).then(|| q(&fall_seconds, 0.5)),
         seconds_survived_min: q(&seconds, 0.0),
         seconds_survived_median: q(&seconds, 0.5),
         distance_min: q(&distance, 0.0),
@@ -96,19 +103,20 @@ impl Summary {
         let mut t = String::new();
         let _ = writeln!(
             t,
-            "{:>8} {:>5} {:>8} {:>11} {:>8} {:>8} {:>8} {:>7} {:>10}",
-            "episodes", "fell", "alive s", "alive s", "dist m", "dist m", "dist m", "walked", "fitness"
+            "{:>8} {:>5} {:>7} {:>8} {:>11} {:>8} {:>8} {:>8} {:>7} {:>10}",
+            "episodes", "fell", "fell at", "alive s", "alive s", "dist m", "dist m", "dist m", "walked", "fitness"
         );
         let _ = writeln!(
             t,
-            "{:>8} {:>5} {:>8} {:>11} {:>8} {:>8} {:>8} {:>7} {:>10}",
-            "", "", "min", "median", "min", "median", "max", "", "median"
+            "{:>8} {:>5} {:>7} {:>8} {:>11} {:>8} {:>8} {:>8} {:>7} {:>10}",
+            "", "", "s, med.", "min", "median", "min", "median", "max", "", "median"
         );
         let _ = writeln!(
             t,
-            "{:>8} {:>5} {:>8.2} {:>11.2} {:>8.2} {:>8.2} {:>8.2} {:>7} {:>10.4}",
+            "{:>8} {:>5} {:>7} {:>8.2} {:>11.2} {:>8.2} {:>8.2} {:>8.2} {:>7} {:>10.4}",
             self.episodes,
             self.fell,
+            self.fall_seconds_text(),
             self.seconds_survived_min,
             self.seconds_survived_median,
             self.distance_min,
@@ -120,11 +128,17 @@ impl Summary {
         t
     }
 
+    /// [`Summary::fall_seconds_median`] for a table: "-" without a fall.
+    fn fall_seconds_text(&self) -> String {
+        self.fall_seconds_median.map_or_else(|| "-".to_string(), |s| format!("{s:.2}"))
+    }
+
     /// The summary as an HTML table.
     pub fn html(&self) -> String {
         let cells = [
             ("episodes", self.episodes.to_string()),
             ("fell", self.fell.to_string()),
+            ("seconds survived by the falls, median", self.fall_seconds_text()),
             ("seconds survived, min", format!("{:.2}", self.seconds_survived_min)),
             ("seconds survived, median", format!("{:.2}", self.seconds_survived_median)),
             ("distance (m), min", format!("{:.2}", self.distance_min)),
@@ -207,13 +221,18 @@ mod tests {
         ];
         let s = summarise(&eps);
         assert_eq!((s.episodes, s.fell, s.walked), (4, 2, 2));
+        assert_eq!(s.fall_seconds_median, Some(3.75), "the falls at 1.5 s and 6.0 s");
         assert_eq!((s.seconds_survived_min, s.seconds_survived_median), (1.5, 7.0));
         assert_eq!((s.distance_min, s.distance_median, s.distance_max), (0.1, 1.75, 3.0));
         assert_eq!(s.fitness_median, 0.8);
         let t = s.table();
         assert_eq!(t.lines().count(), 3);
-        assert!(t.lines().nth(2).unwrap().split_whitespace().collect::<Vec<_>>()[..2] == ["4", "2"]);
+        assert!(t.lines().nth(2).unwrap().split_whitespace().collect::<Vec<_>>()[..3] == ["4", "2", "3.75"]);
         assert!(s.html().contains("<td>1.75</td>"));
+        let standing = summarise(&[episode(1.0, 8.0, 3.0, false, true)]);
+        assert_eq!(standing.fall_seconds_median, None);
+        assert_eq!(standing.table().lines().nth(2).unwrap().split_whitespace().nth(2), Some("-"));
+        assert!(serde_json::to_string(&standing).unwrap().contains("\"fall_seconds_median\":null"));
     }
 
     #[test]

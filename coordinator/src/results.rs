@@ -316,11 +316,13 @@ pub fn validate(
     let known: std::collections::HashMap<(u64, u32, u64), &ValidationRow> =
         previous.iter().map(|r| ((r.generation, r.rank, r.genome_id), r)).collect();
     for these in candidates {
+        let mut reused = 0;
         for (rank, best) in these.iter().enumerate() {
             if let Some(&old) = known.get(&(best.generation, rank as u32, best.genome_id))
                 && old.training_fitness.to_bits() == best.fitness.to_bits()
             {
                 rows.push(old.clone());
+                reused += 1;
                 continue;
             }
             let key = serde_json::to_string(&best.genome)?;
@@ -347,10 +349,16 @@ pub fn validate(
             });
         }
         // Validation can take many minutes (candidates x episodes x generations): one line
-        // a generation shows how far it is.
+        // a generation shows how far it is, and `reused` which rows an earlier write had.
         let top =
             rows[rows.len() - these.len()..].iter().map(|r| r.validation_fitness).fold(f64::NEG_INFINITY, f64::max);
-        tracing::info!(generation = these[0].generation, of = candidates.len(), validation_fitness = top, "validated");
+        tracing::info!(
+            generation = these[0].generation,
+            of = candidates.len(),
+            validation_fitness = top,
+            reused,
+            "validated"
+        );
     }
     let chosen = rows.iter().fold(&rows[0], |b, r| if r.validation_fitness > b.validation_fitness { r } else { b });
     let (chosen_generation, chosen_genome_id) = (chosen.generation, chosen.genome_id);

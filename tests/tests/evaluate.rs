@@ -44,12 +44,14 @@ fn evaluate_reports_what_a_known_controller_does() {
     assert_eq!(calm["episodes"], 6);
     assert_eq!(calm["fell"], 0, "{calm}");
     assert_eq!(calm["seconds_survived_min"], 4.0);
+    assert!(calm["fall_seconds_median"].is_null(), "no fall, no fall time: {calm}");
     assert!(calm["distance_max"].as_f64().unwrap().abs() < 0.05, "{calm}");
 
     // Servos with no strength: it falls in every episode, long before the end.
     let limp = evaluate(&dir, &["--episodes", "6", "--set", "task.kp=0.001", "--set", "task.kd=0.0"], None);
     assert_eq!(limp["fell"], 6, "{limp}");
     assert!(limp["seconds_survived_median"].as_f64().unwrap() < 2.0, "{limp}");
+    assert_eq!(limp["fall_seconds_median"], limp["seconds_survived_median"], "every episode fell: {limp}");
 
     // Pushes differ per held-out seed, and the cluster agrees with the embedded run.
     let pushed = [
