@@ -39,6 +39,8 @@ fn every_shipped_experiment_parses_under_its_own_name() {
         "walk",
         "walk-distance",
         "walk-mirrored",
+        "walk-mirrored-ep8",
+        "walk-mirrored-20s",
         "walk-noclock",
         "walk-reflex",
         "walk-robust",
@@ -85,4 +87,22 @@ fn the_mirrored_walker_is_the_reflex_walker_with_its_legs_trading_roles_at_each_
     assert_eq!(shape, reflex_shape);
     let unmirrored = BipedConfig { mirrored_legs: false, gait_clock_reset: false, ..mirrored };
     assert_eq!(unmirrored, reflex);
+}
+
+#[test]
+fn the_20_s_walker_is_the_eight_episode_walker_trained_on_the_targets_episodes_with_one_species() {
+    let experiments = shipped();
+    let find = |stem: &str| experiments.iter().find(|(s, _)| s == stem).map(|(_, e)| e.clone()).unwrap();
+    let (long, ep8) = (find("walk-mirrored-20s"), find("walk-mirrored-ep8"));
+    let (long_task, ep8_task) = (long.task.biped.clone().unwrap(), ep8.task.biped.clone().unwrap());
+    assert_eq!(long_task.episode_seconds, 20.0, "trained on the target's episode length");
+    assert_eq!(BipedConfig { episode_seconds: ep8_task.episode_seconds, ..long_task.clone() }, ep8_task);
+    assert_eq!((long.neat.target_species, ep8.neat.target_species), (0, 5));
+    assert_eq!(long.neat, neatwalk_neat::NeatConfig { target_species: 0, ..ep8.neat.clone() });
+    assert_eq!((long.budget.generations, long.evaluation.episodes), (Some(60), ep8.evaluation.episodes));
+    // Picked on the target's conditions: 100 episodes of 20 s from the nominal start.
+    let judged = long.validation_task.biped.unwrap();
+    assert_eq!(long.evaluation.validation_episodes, 100);
+    assert_eq!((judged.episode_seconds, judged.perturbation.start_pose), (20.0, 0.0));
+    assert_eq!(judged.perturbation.push_rate_hz, long_task.perturbation.push_rate_hz);
 }
