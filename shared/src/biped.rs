@@ -386,11 +386,11 @@ pub struct WalkConfig {
 
 /// Our walking objective, without the reference's exploits:
 /// `distance_upright + step_bonus*min(steps_r, steps_l) - pitch_penalty*mean|pitch| +
-/// survival_weight*survived/total` (with `survival_speed` or `survival_steps`, `survived`
-/// counts only the seconds spent moving forward at that speed, with that many steps),
-/// where `distance_upright` is the forward distance at the last step the robot was
-/// upright (so diving forward earns nothing) and steps are foot touchdowns ahead of the
-/// other foot.
+/// survival_weight*survived/total - fall_penalty*fell` (with `survival_speed` or
+/// `survival_steps`, `survived` counts only the seconds spent moving forward at that
+/// speed, with that many steps; `fell` is 1 for an episode that ends in a fall), where
+/// `distance_upright` is the forward distance at the last step the robot was upright (so
+/// diving forward earns nothing) and steps are foot touchdowns ahead of the other foot.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WalkDistanceConfig {
@@ -423,6 +423,12 @@ pub struct WalkDistanceConfig {
     /// walking runs traded falls for speed); with it a second lost at the start or to a
     /// fall cannot be made up by a sprint, and speed above the cap earns nothing.
     pub speed_cap: f64,
+    /// Points taken from an episode that ends in a fall (0: off). The survival term
+    /// prices a fall by the share of the episode left, so a fall late in a fast walk
+    /// costs less than the extra speed earned: over 20 s, a walker half again as fast that
+    /// falls at 15 s outscores a slower one that never falls. A fixed price makes every
+    /// fall cost the same, whenever it comes.
+    pub fall_penalty: f64,
 }
 
 /// Seeded perturbations and domain randomisation, all drawn from the episode seed and
@@ -546,6 +552,7 @@ impl Default for WalkDistanceConfig {
             survival_steps: 0,
             stride_cap: 0.5,
             speed_cap: 0.0,
+            fall_penalty: 0.0,
         }
     }
 }
@@ -730,6 +737,12 @@ impl BipedConfig {
             "walk_distance.speed_cap",
             "in [0, 10] m/s",
             e.walk_distance.speed_cap.to_string(),
+        )?;
+        check(
+            (0.0..=1.0e3).contains(&e.walk_distance.fall_penalty),
+            "walk_distance.fall_penalty",
+            "in [0, 1000] points",
+            e.walk_distance.fall_penalty.to_string(),
         )?;
         check(
             (0.0..=10.0).contains(&e.walk_distance.survival_speed),
@@ -933,6 +946,16 @@ mod tests {
                 format!("must be in [0, 10] m/s, got {bad}")
             };
             assert_eq!((e.key.as_str(), e.problem.as_str()), ("task.walk_distance.speed_cap", problem.as_str()));
+        }
+        for bad in [-1.0, 1.0e4, f64::INFINITY] {
+            let walk_distance = WalkDistanceConfig { fall_penalty: bad, ..WalkDistanceConfig::default() };
+            let e = BipedConfig { walk_distance, ..BipedConfig::default() }.validate("task").unwrap_err();
+            let problem = if bad.is_finite() {
+                format!("must be in [0, 1000] points, got {bad}")
+            } else {
+                "must be a finite number".into()
+            };
+            assert_eq!((e.key.as_str(), e.problem.as_str()), ("task.walk_distance.fall_penalty", problem.as_str()));
         }
     }
 

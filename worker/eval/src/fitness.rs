@@ -184,7 +184,7 @@ pub fn speed_capped_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
 /// Our walking objective (see `WalkDistanceConfig`): distance at the last upright moment
 /// (at most `stride_cap` per alternating step, plus one stride, and with `speed_cap` at
 /// most that much a second), a bonus for alternating steps, a penalty for a tilted torso,
-/// and survival.
+/// survival, and a fixed price for a fall.
 pub fn walk_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
     if t.records.is_empty() {
         return 0.0;
@@ -202,6 +202,7 @@ pub fn walk_distance(t: &Trajectory, c: &WalkDistanceConfig) -> f64 {
     };
     c.distance_weight * distance + c.step_bonus * f64::from(alternating) - c.pitch_penalty * mean_pitch
         + c.survival_weight * survival
+        - if t.fell { c.fall_penalty } else { 0.0 }
 }
 
 /// The whole seconds of an episode (from its start, each complete) in which the torso
@@ -417,6 +418,49 @@ mod tests {
         // A fall after 2.5 s of walking: the unfinished third second does not count.
         let fell = trajectory(300, 960, |i| StepRecord { torso_x: i as f64 * 0.5 / 120.0, ..standing(i) });
         assert!((moving_seconds(&fell, 0.2, 0) - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn with_a_fall_penalty_a_late_fall_costs_more_than_speed_earns() {
+        // walk-mirrored-20s.toml's objective over 20 s, with stepping at 1 Hz.
+        let c = WalkDistanceConfig {
+            distance_weight: 3.0,
+            step_bonus: 0.3,
+            max_bonus_steps: 15,
+            survival_weight: 6.0,
+            survival_speed: 0.2,
+            survival_steps: 1,
+            ..WalkDistanceConfig::default()
+        };
+        let priced = WalkDistanceConfig { fall_penalty: 15.0, ..c.clone() };
+        let gait = |speed: f64, n: usize| {
+            let dt = 1.0 / 120.0;
+            let mut t = trajectory(n, 2400, |i| {
+                let phase = 2.0 * PI * i as f64 * dt;
+                let a = 0.35 * phase.sin();
+                let x = speed * i as f64 * dt;
+                StepRecord {
+                    torso_x: x,
+                    torso_z: 1.05,
+                    contact: [phase.sin() > 0.0, phase.sin() <= 0.0],
+                    foot_x: [x + a, x - a],
+                    ..StepRecord::default()
+                }
+            });
+            t.fell = n < 2400;
+            t
+        };
+        let slow = gait(0.5, 2400);
+        let fast_fell = gait(0.75, 1800);
+        // Survival alone prices the fall at 15 s by the quarter of the episode left: the
+        // walker half again as fast wins.
+        assert!(walk_distance(&fast_fell, &c) > walk_distance(&slow, &c));
+        // A fixed price of 15 points (5 m) reverses that, and costs a walker that never
+        // falls nothing.
+        assert!(walk_distance(&fast_fell, &priced) < walk_distance(&slow, &priced));
+        assert_eq!(walk_distance(&slow, &c).to_bits(), walk_distance(&slow, &priced).to_bits());
+        let cost = walk_distance(&fast_fell, &c) - walk_distance(&fast_fell, &priced);
+        assert!((cost - 15.0).abs() < 1e-9, "{cost}");
     }
 
     #[test]
