@@ -937,25 +937,25 @@ mod tests {
             ("task.placement_target_speed", "must be in [-2, 2] m/s, got 2.5")
         );
         BipedConfig { placement_target_speed: 0.4, ..moving }.validate("task").unwrap();
-        for bad in [-0.1, 12.0, f64::NAN] {
-            let walk_distance = WalkDistanceConfig { speed_cap: bad, ..WalkDistanceConfig::default() };
-            let e = BipedConfig { walk_distance, ..BipedConfig::default() }.validate("task").unwrap_err();
-            let problem = if bad.is_nan() {
-                "must be a finite number".into()
-            } else {
-                format!("must be in [0, 10] m/s, got {bad}")
-            };
-            assert_eq!((e.key.as_str(), e.problem.as_str()), ("task.walk_distance.speed_cap", problem.as_str()));
-        }
-        for bad in [-1.0, 1.0e4, f64::INFINITY] {
-            let walk_distance = WalkDistanceConfig { fall_penalty: bad, ..WalkDistanceConfig::default() };
-            let e = BipedConfig { walk_distance, ..BipedConfig::default() }.validate("task").unwrap_err();
-            let problem = if bad.is_finite() {
-                format!("must be in [0, 1000] points, got {bad}")
-            } else {
-                "must be a finite number".into()
-            };
-            assert_eq!((e.key.as_str(), e.problem.as_str()), ("task.walk_distance.fall_penalty", problem.as_str()));
+        // Each walk_distance bound, refused with its key and range; a non-finite value
+        // by the finiteness check that comes first.
+        type Set = fn(&mut WalkDistanceConfig, f64);
+        let bounds: [(&str, &str, Set, [f64; 3]); 2] = [
+            ("speed_cap", "[0, 10] m/s", |c, v| c.speed_cap = v, [-0.1, 12.0, f64::NAN]),
+            ("fall_penalty", "[0, 1000] points", |c, v| c.fall_penalty = v, [-1.0, 1.0e4, f64::INFINITY]),
+        ];
+        for (key, range, set, bads) in bounds {
+            for bad in bads {
+                let mut walk_distance = WalkDistanceConfig::default();
+                set(&mut walk_distance, bad);
+                let e = BipedConfig { walk_distance, ..BipedConfig::default() }.validate("task").unwrap_err();
+                let problem = if bad.is_finite() {
+                    format!("must be in {range}, got {bad}")
+                } else {
+                    "must be a finite number".into()
+                };
+                assert_eq!((e.key, e.problem), (format!("task.walk_distance.{key}"), problem));
+            }
         }
     }
 
