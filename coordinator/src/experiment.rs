@@ -24,6 +24,7 @@
 //! validation_episodes = 0 # pick the run's best on this many validation episodes
 //! validation_set = []     # ... under these task.KEY=VALUE conditions (default: the training ones)
 //! validation_candidates = 1 # ... judging this many of each generation's fittest members
+//! validation_max_fell = 1.0 # ... among those falling in at most this share of them
 //! curriculum_generations = 0 # perturbations grow to full over this many generations
 //!
 //! [initial_population]   # optional: generation 0 from saved genomes instead of fresh ones
@@ -109,6 +110,12 @@ pub struct EvaluationSection {
     /// may hold up better off the training episodes. Refused above 1 without
     /// `validation_episodes`.
     pub validation_candidates: u32,
+    /// The most falls a candidate may have on the validation episodes, as a share of them
+    /// (1: no limit). The pick is the highest validation aggregate among the candidates
+    /// within it, or among all of them when none is: a target that counts falls (at most
+    /// 10 of 100, say) is then not handed a pick whose higher score came from going further
+    /// and falling more. Refused outside [0, 1] and below 1 without `validation_episodes`.
+    pub validation_max_fell: f64,
     /// A curriculum (0: off): generation `g` trains on `[task.perturbation]` at strength
     /// `min(1, (g + 1) / curriculum_generations)` (`PerturbationConfig::scaled`), so the
     /// first generations meet weak pushes and nearly flat ground and the full ones arrive
@@ -148,6 +155,7 @@ impl Default for EvaluationSection {
             validation_episodes: 0,
             validation_set: Vec::new(),
             validation_candidates: 1,
+            validation_max_fell: 1.0,
             curriculum_generations: 0,
             aggregate: Aggregate::Mean,
             quantile: 0.5,
@@ -427,6 +435,18 @@ impl Experiment {
                 "picks among validated members, but validation_episodes is 0",
             ));
         }
+        if !(0.0..=1.0).contains(&evaluation.validation_max_fell) {
+            return Err(ConfigError::new(
+                "evaluation.validation_max_fell",
+                format!("must be a share in [0, 1], got {}", evaluation.validation_max_fell),
+            ));
+        }
+        if evaluation.validation_max_fell < 1.0 && evaluation.validation_episodes == 0 {
+            return Err(ConfigError::new(
+                "evaluation.validation_max_fell",
+                "limits the falls of validated members, but validation_episodes is 0",
+            ));
+        }
         if !(1..=MAX_EPISODES).contains(&evaluation.episodes) {
             return Err(ConfigError::new(
                 "evaluation.episodes",
@@ -672,18 +692,25 @@ mod tests {
     }
 
     #[test]
-    fn validation_candidates_are_bounded_and_need_validation() {
+    fn validation_options_are_bounded_and_need_validation() {
         let walk = "[experiment]\ntask = \"biped-walk-distance\"\nseed = 1\n[budget]\ngenerations = 10\n\
                     [neat]\npreset = \"canonical\"\n[evaluation]\nvalidation_episodes = 5\nvalidation_candidates = 4\n";
-        assert_eq!(Experiment::parse(walk).unwrap().evaluation.validation_candidates, 4);
+        let parsed = Experiment::parse(walk).unwrap().evaluation;
+        assert_eq!((parsed.validation_candidates, parsed.validation_max_fell), (4, 1.0));
         assert_eq!(Experiment::parse(XOR).unwrap().evaluation.validation_candidates, 1, "the default");
-        for (text, problem) in [
-            (walk.replace("candidates = 4", "candidates = 0"), "must be in [1, 100], got 0"),
-            (walk.replace("candidates = 4", "candidates = 101"), "must be in [1, 100], got 101"),
-            (walk.replace("validation_episodes = 5", "validation_episodes = 0"), "validation_episodes is 0"),
+        let limited = walk.replace("candidates = 4", "candidates = 4\nvalidation_max_fell = 0.1");
+        assert_eq!(Experiment::parse(&limited).unwrap().evaluation.validation_max_fell, 0.1);
+        let unvalidated = |text: &str| text.replace("validation_episodes = 5", "validation_episodes = 0");
+        for (text, key, problem) in [
+            (walk.replace("candidates = 4", "candidates = 0"), "candidates", "must be in [1, 100], got 0"),
+            (walk.replace("candidates = 4", "candidates = 101"), "candidates", "must be in [1, 100], got 101"),
+            (unvalidated(walk), "candidates", "validation_episodes is 0"),
+            (limited.replace("= 0.1", "= 1.5"), "max_fell", "must be a share in [0, 1], got 1.5"),
+            (limited.replace("= 0.1", "= nan"), "max_fell", "must be a share in [0, 1], got NaN"),
+            (unvalidated(&limited.replace("validation_candidates = 4\n", "")), "max_fell", "validation_episodes is 0"),
         ] {
             let err = Experiment::parse(&text).unwrap_err();
-            assert_eq!(err.key, "evaluation.validation_candidates", "{err}");
+            assert_eq!(err.key, format!("evaluation.validation_{key}"), "{err}");
             assert!(err.problem.contains(problem), "{}", err.problem);
         }
         // One candidate without validation is the default spelt out.

@@ -183,6 +183,8 @@ fn previous_validation(out: &Path, experiment: &crate::experiment::Experiment) -
         let source = std::fs::read_to_string(out.join("experiment.toml"))?;
         let mut old = crate::experiment::Experiment::parse(&source).map_err(|e| anyhow::anyhow!("{e}"))?;
         (old.budget, old.source) = (experiment.budget.clone(), experiment.source.clone());
+        // The falls limit decides only which row is chosen, not what the rows hold.
+        old.evaluation.validation_max_fell = experiment.evaluation.validation_max_fell;
         let v: Validation = serde_json::from_str(&std::fs::read_to_string(out.join("validation.json"))?)?;
         Ok(if old == *experiment { v.rows } else { Vec::new() })
     };
@@ -196,7 +198,8 @@ pub struct Validation {
     /// Candidates a generation (`validation_candidates`; fewer if its population is smaller).
     pub candidates: u32,
     /// The candidate with the highest validation fitness (the earliest generation, then
-    /// the fittest in training, on a tie): its generation and genome.
+    /// the fittest in training, on a tie) among those within `validation_max_fell`: its
+    /// generation and genome.
     pub chosen_generation: u64,
     pub chosen_genome_id: u64,
     /// Generation by generation, each generation's candidates fittest first.
@@ -360,10 +363,22 @@ pub fn validate(
             "validated"
         );
     }
-    let chosen = rows.iter().fold(&rows[0], |b, r| if r.validation_fitness > b.validation_fitness { r } else { b });
+    let chosen = choose(&rows, experiment.evaluation.validation_max_fell);
     let (chosen_generation, chosen_genome_id) = (chosen.generation, chosen.genome_id);
     let candidates = candidates.iter().map(Vec::len).max().unwrap_or(0) as u32;
     Ok(Some(Validation { episodes, candidates, chosen_generation, chosen_genome_id, rows }))
+}
+
+/// The run's best among validated candidates: the highest validation aggregate (the
+/// earliest on a tie) among those that fell in at most `max_fell` of the episodes, or
+/// among all when none did (`[evaluation] validation_max_fell`). `rows` is not empty.
+fn choose(rows: &[ValidationRow], max_fell: f64) -> &ValidationRow {
+    let highest = |within: &dyn Fn(&ValidationRow) -> bool| {
+        let mut these = rows.iter().filter(|r| within(r));
+        let first = these.next()?;
+        Some(these.fold(first, |b, r| if r.validation_fitness > b.validation_fitness { r } else { b }))
+    };
+    highest(&|r| r.fell <= max_fell).or_else(|| highest(&|_| true)).expect("rows is not empty")
 }
 
 /// Episodes of the generalisation table in every biped results folder.
@@ -749,6 +764,27 @@ mod tests {
         assert_eq!((again.rows[1].validation_fitness, again.chosen_generation), (1e9, 1));
         known[1].training_fitness = 2.0;
         assert_eq!(validate(&e, &candidates, &known).unwrap().unwrap().rows, own.rows);
+    }
+
+    #[test]
+    fn the_pick_keeps_within_the_falls_limit() {
+        let row = |generation: u64, validation_fitness: f64, fell: f64| ValidationRow {
+            generation,
+            rank: 0,
+            genome_id: generation * 100,
+            training_fitness: 1.0,
+            validation_fitness,
+            fell,
+            distance_median: 0.0,
+            walked: 0.0,
+        };
+        // The fittest falls in 12 %; the next two in 5 % and 8 %, the last in 10 %.
+        let rows = [row(0, 40.0, 0.05), row(1, 44.0, 0.12), row(2, 43.0, 0.08), row(3, 43.0, 0.10)];
+        let pick = |max_fell| choose(&rows, max_fell).generation;
+        assert_eq!(pick(1.0), 1, "no limit: the highest aggregate");
+        assert_eq!(pick(0.10), 2, "the highest within 10 %, the earliest of a tie");
+        assert_eq!(pick(0.05), 0);
+        assert_eq!(pick(0.0), 1, "none within: the highest of all");
     }
 
     #[test]
