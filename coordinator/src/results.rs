@@ -373,12 +373,10 @@ pub fn validate(
 /// earliest on a tie) among those that fell in at most `max_fell` of the episodes, or
 /// among all when none did (`[evaluation] validation_max_fell`). `rows` is not empty.
 fn choose(rows: &[ValidationRow], max_fell: f64) -> &ValidationRow {
-    let highest = |within: &dyn Fn(&ValidationRow) -> bool| {
-        let mut these = rows.iter().filter(|r| within(r));
-        let first = these.next()?;
-        Some(these.fold(first, |b, r| if r.validation_fitness > b.validation_fitness { r } else { b }))
-    };
-    highest(&|r| r.fell <= max_fell).or_else(|| highest(&|_| true)).expect("rows is not empty")
+    let limited = rows.iter().any(|r| r.fell <= max_fell);
+    let mut pool = rows.iter().filter(|r| !limited || r.fell <= max_fell);
+    let first = pool.next().expect("rows is not empty");
+    pool.fold(first, |b, r| if r.validation_fitness > b.validation_fitness { r } else { b })
 }
 
 /// Episodes of the generalisation table in every biped results folder.
