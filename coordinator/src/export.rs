@@ -198,7 +198,8 @@ pub fn io_names(task: Option<&str>, genome: &Genome) -> (Vec<String>, Vec<String
     let names = match task {
         // The genome's own input count says which optional inputs the run had.
         Some(t) if neatwalk_shared::TaskKind::parse(t).is_some_and(neatwalk_shared::TaskKind::is_biped) => {
-            biped::InputLayout::from_count(genome.num_inputs as usize).map(|l| (l.names(), biped::output_names()))
+            biped::InputLayout::from_count(genome.num_inputs as usize)
+                .map(|l| (l.names(), biped::output_names(genome.num_outputs == 7)))
         }
         Some(t) => {
             let config = neatwalk_eval::registry::TaskConfig { output_activation: Activation::TwoTanh, biped: None };

@@ -41,6 +41,7 @@ fn every_shipped_experiment_parses_under_its_own_name() {
         "walk-mirrored",
         "walk-mirrored-ep8",
         "walk-mirrored-20s",
+        "walk-paced",
         "walk-noclock",
         "walk-reflex",
         "walk-robust",
@@ -105,4 +106,20 @@ fn the_20_s_walker_is_the_eight_episode_walker_trained_on_the_targets_episodes_w
     assert_eq!(long.evaluation.validation_episodes, 100);
     assert_eq!((judged.episode_seconds, judged.perturbation.start_pose), (20.0, 0.0));
     assert_eq!(judged.perturbation.push_rate_hz, long_task.perturbation.push_rate_hz);
+}
+
+#[test]
+fn the_paced_walker_is_the_20_s_walker_with_a_price_on_falls_and_a_clock_its_network_sets() {
+    let experiments = shipped();
+    let find = |stem: &str| experiments.iter().find(|(s, _)| s == stem).map(|(_, e)| e.clone()).unwrap();
+    let (paced, long) = (find("walk-paced"), find("walk-mirrored-20s"));
+    let (paced_task, long_task) = (paced.task.biped.clone().unwrap(), long.task.biped.clone().unwrap());
+    assert_eq!((paced_task.gait_clock_hz, paced_task.gait_clock_span), (1.1, 1.5));
+    assert_eq!(paced.shape(), (long.shape().0, 7), "the seventh output is the clock's rate");
+    assert_eq!(paced_task.walk_distance.fall_penalty, 15.0);
+    let mut unpaced = BipedConfig { gait_clock_hz: 1.5, gait_clock_span: 1.0, ..paced_task };
+    unpaced.walk_distance.fall_penalty = 0.0;
+    assert_eq!(unpaced, long_task);
+    assert_eq!((paced.evaluation.validation_max_fell, long.evaluation.validation_max_fell), (0.1, 1.0));
+    assert_eq!(paced.neat, long.neat);
 }

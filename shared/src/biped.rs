@@ -163,9 +163,14 @@ pub fn mirror_outputs(outputs: &mut [f64; 6], swapped: bool) {
     }
 }
 
-/// Names of the 6 outputs.
-pub fn output_names() -> Vec<String> {
-    JOINT_NAMES.iter().map(|j| format!("{j} target")).collect()
+/// Names of the outputs: the 6 joint targets, then the clock's rate when the controller
+/// sets it ([`BipedConfig::gait_clock_span`]).
+pub fn output_names(clock_rate: bool) -> Vec<String> {
+    let mut names: Vec<String> = JOINT_NAMES.iter().map(|j| format!("{j} target")).collect();
+    if clock_rate {
+        names.push("clock rate".to_string());
+    }
+    names
 }
 
 /// Settings of a biped episode: the `[task]` table of a biped experiment.
@@ -231,6 +236,15 @@ pub struct BipedConfig {
     /// when it touches the ground after [`CLOCK_RESET_SWING_SECONDS`] or more off it. Off:
     /// the clock is `2 pi gait_clock_hz t`, blind to the body (docs/DECISIONS.md).
     pub gait_clock_reset: bool,
+    /// A clock whose rate the controller sets: above 1, the network has a seventh output,
+    /// `r` (read on [-1, 1] like the others, not scaled by `output_scale`), and the clock's
+    /// phase advances at `gait_clock_hz * gait_clock_span^r` Hz, `r` held between control
+    /// steps (0 before the first). So with `gait_clock_hz = 1.1` and a span of 1.5 the
+    /// rate is anywhere in 0.73-1.65 Hz, and each run, each moment of a run, finds its own
+    /// pace rather than the one an experiment fixed. With `gait_clock_reset` a landing
+    /// still sets the phase. 1 (the default): six outputs, the clock at `gait_clock_hz`
+    /// (docs/DECISIONS.md).
+    pub gait_clock_span: f64,
     /// Adds three inputs after the body inputs: the torso's pitch rate and whether each
     /// foot touches the ground. Off (the report's inputs): a controller sees no contact
     /// and no torso rotation rate, which is what a balance reflex or a step in time with
@@ -492,6 +506,7 @@ impl Default for BipedConfig {
             target_smoothing: 0.0,
             gait_clock_hz: 0.0,
             gait_clock_reset: false,
+            gait_clock_span: 1.0,
             balance_inputs: false,
             placement_inputs: false,
             placement_lead_gain: 0.0,
@@ -619,6 +634,17 @@ impl BipedConfig {
         self.input_layout().count()
     }
 
+    /// Whether the controller sets the gait clock's rate (a seventh output).
+    pub fn clock_rate_output(&self) -> bool {
+        self.gait_clock_span > 1.0
+    }
+
+    /// Number of controller outputs under this config: 6 joint targets, and the clock's
+    /// rate when [`BipedConfig::clock_rate_output`].
+    pub fn outputs(&self) -> usize {
+        6 + usize::from(self.clock_rate_output())
+    }
+
     /// Physics steps in one episode.
     pub fn episode_steps(&self) -> u64 {
         (self.episode_seconds * self.physics_hz).round() as u64
@@ -711,6 +737,13 @@ impl BipedConfig {
             "gait_clock_reset",
             "false without a gait clock (gait_clock_hz = 0)",
             e.gait_clock_reset.to_string(),
+        )?;
+        check((1.0..=4.0).contains(&e.gait_clock_span), "gait_clock_span", "in [1, 4]", e.gait_clock_span.to_string())?;
+        check(
+            e.gait_clock_span == 1.0 || e.gait_clock_hz > 0.0,
+            "gait_clock_span",
+            "1 without a gait clock (gait_clock_hz = 0)",
+            e.gait_clock_span.to_string(),
         )?;
         check(
             !e.mirrored_legs || e.gait_clock_hz > 0.0,
@@ -851,7 +884,7 @@ mod tests {
         assert_eq!(InputLayout { clock: true, ..InputLayout::default() }.clock_index(), 15);
         assert_eq!(InputLayout { placement: true, clock: true, ..InputLayout::default() }.clock_index(), 19);
         assert_eq!((InputLayout::default().noisy_count(), all.noisy_count()), (15, 16));
-        assert_eq!(output_names().len(), 6);
+        assert_eq!((output_names(false).len(), output_names(true)[6].as_str()), (6, "clock rate"));
         assert_eq!(InputLayout::default().names()[3], "hip_r angle");
     }
 
@@ -1039,6 +1072,16 @@ mod tests {
         let err = blind.validate("task").unwrap_err();
         assert_eq!(err.key, "task.gait_clock_reset");
         assert!(err.problem.contains("gait_clock_hz"), "{}", err.problem);
+        assert_eq!(c.outputs(), 6);
+        let paced = BipedConfig { gait_clock_span: 1.5, ..c.clone() };
+        assert!(paced.validate("task").is_ok());
+        assert_eq!((paced.inputs(), paced.outputs()), (17, 7), "the controller's rate is an output, not an input");
+        for span in [0.5, 4.5, f64::NAN] {
+            let err = BipedConfig { gait_clock_span: span, ..c.clone() }.validate("task").unwrap_err();
+            assert_eq!(err.key, "task.gait_clock_span", "{span}");
+        }
+        let err = BipedConfig { gait_clock_span: 1.5, ..BipedConfig::default() }.validate("task").unwrap_err();
+        assert!(err.key == "task.gait_clock_span" && err.problem.contains("gait_clock_hz"), "{err}");
         let both = BipedConfig { balance_inputs: true, ..c };
         assert_eq!(both.inputs(), 20);
         assert_eq!(BipedConfig { balance_inputs: true, ..BipedConfig::default() }.inputs(), 18);

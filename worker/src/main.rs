@@ -73,7 +73,11 @@ fn replay(genome: &PathBuf, experiment: &PathBuf, out: &PathBuf, seed: u64) -> a
     let t = task.episode(&mut net, seed, EpisodeOptions { frame_every: Some(every), ..Default::default() });
     let e = task.score(&t);
     let frames = neatwalk_render::replay::write_gif(&t, task.sim().robot(), std::fs::File::create(out)?)?;
-    println!("{} frames, fitness {:.3}, distance {:.2} m, fell {}", frames, e.fitness, e.metrics["distance"], t.fell);
+    let pace = t.clock_hz.map_or(String::new(), |hz| format!(", clock {hz:.3} Hz on average"));
+    println!(
+        "{} frames, fitness {:.3}, distance {:.2} m, fell {}{pace}",
+        frames, e.fitness, e.metrics["distance"], t.fell
+    );
     Ok(())
 }
 

@@ -561,7 +561,7 @@ mod tests {
     fn the_network_drawing_has_every_node_and_gene() {
         let g = neatwalk_eval::bench::evolved_sized_genome(5, 1);
         let names = neatwalk_shared::biped::InputLayout::default().names();
-        let svg = network(&g, &names, &neatwalk_shared::biped::output_names());
+        let svg = network(&g, &names, &neatwalk_shared::biped::output_names(false));
         assert_eq!(svg.matches("class=\"node\"").count(), g.nodes.len());
         assert_eq!(svg.matches("class=\"gene\"").count(), g.connections.len());
         assert!(svg.contains(">hip_r angle</text>") && svg.contains(">ankle_l target</text>"));
@@ -572,7 +572,7 @@ mod tests {
         use neatwalk_shared::{ConnectionGene, NetworkKind, NodeId};
         let ff = neatwalk_eval::bench::evolved_sized_genome(5, 1);
         let names = neatwalk_shared::biped::InputLayout::default().names();
-        let outputs = neatwalk_shared::biped::output_names();
+        let outputs = neatwalk_shared::biped::output_names(false);
         let mut g = ff.clone();
         g.network = NetworkKind::Recurrent;
         let next = g.connections.last().unwrap().innovation + 1;

@@ -132,11 +132,17 @@ impl TorsoReflex {
 
 /// The gait clock of one episode: its angle is `2 pi gait_clock_hz t`, or, with
 /// `[task] gait_clock_reset`, `2 pi (phase + gait_clock_hz (t - landed))` after the last
-/// landing at time `landed`, `phase` 0 for the right foot and 1/2 for the left.
+/// landing at time `landed`, `phase` 0 for the right foot and 1/2 for the left. With
+/// `[task] gait_clock_span > 1` the controller sets the rate ([`GaitClock::set_rate`]) and
+/// the phase is summed step by step instead.
 #[derive(Debug, Clone)]
 pub struct GaitClock {
     hz: f64,
     reset: bool,
+    /// `gait_clock_span`, with a controller-set rate.
+    span: Option<f64>,
+    /// The phase summed step by step, with a controller-set rate.
+    paced: PacedPhase,
     /// Physics steps a foot must be off the ground for its touching down to count.
     swing_steps: u64,
     /// Steps each foot has been off the ground since it last touched it; `None` before
@@ -152,14 +158,20 @@ impl GaitClock {
         GaitClock {
             hz: config.gait_clock_hz,
             reset: config.gait_clock_reset,
+            span: config.clock_rate_output().then_some(config.gait_clock_span),
+            paced: PacedPhase { cycles: 0.0, hz: config.gait_clock_hz, dt: 1.0 / config.physics_hz },
             swing_steps: (CLOCK_RESET_SWING_SECONDS * config.physics_hz).round() as u64,
             off_steps: [None; 2],
             anchor: None,
         }
     }
 
-    /// The clock's angle (rad) at time `t` (s).
+    /// The clock's angle (rad) at time `t` (s), the end of the last step passed to
+    /// [`GaitClock::after_step`].
     pub fn angle(&self, t: f64) -> f64 {
+        if self.span.is_some() {
+            return 2.0 * std::f64::consts::PI * self.paced.cycles;
+        }
         match self.anchor {
             // The unreset clock's exact expression: results without resets keep their bits.
             None => 2.0 * std::f64::consts::PI * self.hz * t,
@@ -167,8 +179,26 @@ impl GaitClock {
         }
     }
 
+    /// With a controller-set rate, sets it from the controller's rate output `r` (read on
+    /// [-1, 1]; NaN reads 0): `gait_clock_hz * gait_clock_span^r` from the next step on.
+    /// Without, does nothing.
+    pub fn set_rate(&mut self, r: f64) {
+        if let Some(span) = self.span {
+            let r = if r.is_nan() { 0.0 } else { r.clamp(-1.0, 1.0) };
+            self.paced.hz = self.hz * span.powf(r);
+        }
+    }
+
+    /// The rate (Hz) the clock runs at now, with a controller-set rate; `None` without.
+    pub fn rate(&self) -> Option<f64> {
+        self.span.map(|_| self.paced.hz)
+    }
+
     /// Reads the foot contacts (right, left) at the end of a physics step, at time `t`.
     pub fn after_step(&mut self, contacts: [bool; 2], t: f64) {
+        if self.span.is_some() {
+            self.paced.cycles += self.paced.hz * self.paced.dt;
+        }
         if !self.reset {
             return;
         }
@@ -177,6 +207,7 @@ impl GaitClock {
             match (touches, *off) {
                 (true, Some(steps)) if steps >= self.swing_steps => {
                     self.anchor = Some((0.5 * k as f64, t));
+                    self.paced.cycles = 0.5 * k as f64;
                     *off = Some(0);
                 }
                 (true, _) => *off = Some(0),
@@ -185,6 +216,17 @@ impl GaitClock {
             }
         }
     }
+}
+
+/// A gait clock's phase under a controller-set rate.
+#[derive(Debug, Clone, Copy)]
+struct PacedPhase {
+    /// The phase (cycles).
+    cycles: f64,
+    /// The rate it advances at (Hz), the controller's last.
+    hz: f64,
+    /// The physics step (s).
+    dt: f64,
 }
 
 /// The first-order lag of `[task] target_smoothing` between a controller's targets and
@@ -224,6 +266,12 @@ pub fn targets_from_outputs(outputs: &[f64; OUTPUTS], robot: &RobotModel, mappin
 /// Anything that turns observations into joint targets (rad).
 pub trait Controller {
     fn targets(&mut self, inputs: &[f64], robot: &RobotModel) -> [f64; OUTPUTS];
+
+    /// The gait clock's rate output of the last [`Controller::targets`] call, on [-1, 1]
+    /// ([`GaitClock::set_rate`]); `None`: this controller leaves the rate alone.
+    fn clock_rate(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// An evolved network; its outputs are read by [`signed_output`], clipped to [-1, 1] and
@@ -239,14 +287,20 @@ pub struct NetworkController<'a> {
     mirror: Option<InputLayout>,
     /// The network's view of the inputs when mirrored.
     view: [f64; MAX_INPUTS],
+    /// The seventh output, the clock's rate, when the network has one
+    /// (`[task] gait_clock_span > 1`): its activation and last value.
+    rate: Option<(Activation, f64)>,
 }
 
 impl<'a> NetworkController<'a> {
-    /// Panics if the network does not have 6 outputs (tasks build networks of their shape).
-    /// A controller drives one episode, so a recurrent network starts it from rest.
+    /// Panics if the network does not have 6 outputs, or 7 with a controller-set clock
+    /// rate (tasks build networks of their shape). A controller drives one episode, so a
+    /// recurrent network starts it from rest.
     pub fn new(network: &'a mut Network, config: &BipedConfig) -> NetworkController<'a> {
+        assert_eq!(network.num_outputs(), config.outputs(), "a biped network's outputs");
         network.reset();
         let activations = std::array::from_fn(|i| network.output_activation(i));
+        let rate = config.clock_rate_output().then(|| (network.output_activation(OUTPUTS), 0.0));
         NetworkController {
             network,
             activations,
@@ -254,31 +308,42 @@ impl<'a> NetworkController<'a> {
             scale: config.output_scale,
             mirror: config.mirrored_legs.then(|| config.input_layout()),
             view: [0.0; MAX_INPUTS],
+            rate,
         }
     }
 }
 
 impl Controller for NetworkController<'_> {
     fn targets(&mut self, inputs: &[f64], robot: &RobotModel) -> [f64; OUTPUTS] {
-        let mut out = [0.0; OUTPUTS];
+        let mut all = [0.0; OUTPUTS + 1];
+        let n = OUTPUTS + usize::from(self.rate.is_some());
         let swapped = match self.mirror {
             Some(layout) => {
                 let view = &mut self.view[..inputs.len()];
                 let swapped = layout.mirror(inputs, view);
-                self.network.activate(view, &mut out);
+                self.network.activate(view, &mut all[..n]);
                 swapped
             }
             None => {
-                self.network.activate(inputs, &mut out);
+                self.network.activate(inputs, &mut all[..n]);
                 false
             }
         };
+        if let Some((activation, rate)) = &mut self.rate {
+            // Shared by both legs, so never mirrored, and not scaled: a rate, not an angle.
+            *rate = signed_output(all[OUTPUTS], *activation);
+        }
+        let mut out: [f64; OUTPUTS] = std::array::from_fn(|i| all[i]);
         for (o, &activation) in out.iter_mut().zip(&self.activations) {
             // NaN survives the clamp; the mapping reads it as 0.
             *o = self.scale * signed_output(*o, activation).clamp(-1.0, 1.0);
         }
         mirror_outputs(&mut out, swapped);
         targets_from_outputs(&out, robot, self.mapping)
+    }
+
+    fn clock_rate(&self) -> Option<f64> {
+        self.rate.map(|(_, r)| r)
     }
 }
 
@@ -443,6 +508,62 @@ mod tests {
             blind.after_step([k % 10 < 5, true], k as f64 * dt);
         }
         assert_eq!(blind.angle(1.0), free(1.0));
+    }
+
+    #[test]
+    fn a_controller_set_rate_speeds_the_clock_within_its_span_and_landings_still_reset_it() {
+        let config = BipedConfig { gait_clock_hz: 1.0, gait_clock_span: 2.0, ..BipedConfig::default() };
+        let (dt, tau) = (1.0 / config.physics_hz, 2.0 * std::f64::consts::PI);
+        let mut clock = GaitClock::new(&config);
+        // 120 steps (1 s) at r = 0 is one cycle, at r = 1 two, at r = -1 half of one.
+        let mut t = 0.0;
+        for (r, cycles) in [(0.0, 1.0), (1.0, 3.0), (-1.0, 3.5), (f64::NAN, 4.5), (7.0, 6.5)] {
+            clock.set_rate(r);
+            for _ in 0..120 {
+                t += dt;
+                clock.after_step([false, false], t);
+            }
+            assert!((clock.angle(t) - tau * cycles).abs() < 1e-9, "r {r}: {} cycles", clock.angle(t) / tau);
+        }
+        let mut reset = GaitClock::new(&BipedConfig { gait_clock_reset: true, ..config.clone() });
+        reset.set_rate(1.0);
+        reset.after_step([true, true], dt);
+        for k in 2..40 {
+            reset.after_step([true, false], k as f64 * dt);
+        }
+        reset.after_step([true, true], 40.0 * dt);
+        assert!((reset.angle(40.0 * dt) - tau * 0.5).abs() < 1e-12, "the left foot's landing: half a cycle");
+        reset.after_step([true, true], 41.0 * dt);
+        assert!((reset.angle(41.0 * dt) - tau * (0.5 + 2.0 * dt)).abs() < 1e-12, "then on at the set rate");
+        // Without a span the rate output changes nothing.
+        let mut fixed = GaitClock::new(&BipedConfig { gait_clock_span: 1.0, ..config });
+        fixed.set_rate(1.0);
+        fixed.after_step([false, false], 0.5);
+        assert_eq!(fixed.angle(0.5), tau * 0.5);
+    }
+
+    #[test]
+    fn the_seventh_output_is_the_clock_rate_unscaled_and_the_joints_are_as_with_six() {
+        let config =
+            BipedConfig { gait_clock_hz: 1.0, gait_clock_span: 1.5, output_scale: 0.2, ..BipedConfig::default() };
+        let mut genome = Genome::empty(1, 7, Activation::TwoTanh);
+        for (k, node) in genome.nodes[1..].iter_mut().enumerate() {
+            node.bias = 0.1 * k as f64 - 0.2;
+        }
+        let mut net = Network::compile(&genome).unwrap();
+        let robot = RobotModel::builtin();
+        let mut paced = NetworkController::new(&mut net, &config);
+        assert_eq!(paced.clock_rate(), Some(0.0), "0 before the first step");
+        let targets = paced.targets(&[0.0], &robot);
+        let rate = paced.clock_rate().unwrap();
+        assert!((rate - Activation::TwoTanh.apply(0.4)).abs() < 1e-12, "{rate}");
+        genome.nodes.pop();
+        genome.num_outputs = 6;
+        let mut six = Network::compile(&genome).unwrap();
+        let plain = BipedConfig { gait_clock_span: 1.0, ..config };
+        let mut unpaced = NetworkController::new(&mut six, &plain);
+        assert_eq!(unpaced.targets(&[0.0], &robot), targets);
+        assert_eq!(unpaced.clock_rate(), None);
     }
 
     #[test]

@@ -53,6 +53,9 @@ pub struct Trajectory {
     pub frame_every: u32,
     /// The ground the episode ran on (replays draw it).
     pub ground: Ground,
+    /// With a controller-set clock rate (`[task] gait_clock_span > 1`): the rate's mean
+    /// over the steps run (Hz), the pace the controller chose.
+    pub clock_hz: Option<f64>,
 }
 
 /// What to record besides the step records.
@@ -109,6 +112,9 @@ pub fn run_episode_in(
                 noise.apply(&mut inputs[..config.input_layout().noisy_count()]);
             }
             let mut targets = controller.targets(&inputs[..n], robot);
+            if let Some(rate) = controller.clock_rate() {
+                clock.set_rate(rate);
+            }
             if let Some(reflex) = &reflex {
                 reflex.apply(&episode, robot, &mut targets);
             }
@@ -153,6 +159,9 @@ pub fn run_episode_in(
         let feet = episode.feet();
         let contact = episode.foot_contacts();
         clock.after_step(contact, (step + 1) as f64 * t.dt);
+        if let Some(rate) = clock.rate() {
+            *t.clock_hz.get_or_insert(0.0) += rate;
+        }
         t.records.push(StepRecord {
             torso_x: f64::from(torso.x),
             torso_z: f64::from(torso.z),
@@ -174,6 +183,9 @@ pub fn run_episode_in(
     }
     if options.frame_every.is_some() {
         t.frames.push(episode.poses());
+    }
+    if let Some(sum) = &mut t.clock_hz {
+        *sum /= t.records.len().max(1) as f64;
     }
     t
 }

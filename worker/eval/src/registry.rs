@@ -7,7 +7,7 @@
 use crate::double_pole::DoublePole;
 use crate::task::{BipedTask, Objective};
 use crate::xor::Xor;
-use neatwalk_shared::biped::{self, BipedConfig};
+use neatwalk_shared::biped::BipedConfig;
 use neatwalk_shared::{Activation, Task, TaskKind};
 use serde::{Deserialize, Serialize};
 
@@ -48,7 +48,8 @@ pub fn task_shape(name: &str, config: &TaskConfig) -> Option<(u32, u32)> {
         TaskKind::Dpv => (7, 1),
         TaskKind::Dpnv => (4, 1),
         TaskKind::BipedStand | TaskKind::BipedWalk | TaskKind::BipedWalkDistance => {
-            (config.biped.as_ref().map_or(biped::BODY_INPUTS, BipedConfig::inputs) as u32, 6)
+            let biped = config.biped.clone().unwrap_or_default();
+            (biped.inputs() as u32, biped.outputs() as u32)
         }
     })
 }
@@ -81,6 +82,10 @@ mod tests {
         let t = build_task("biped-walk", &with_clock).unwrap();
         assert_eq!(task_shape("biped-walk", &with_clock), Some((17, 6)));
         assert_eq!(t.input_names().len(), 17);
+        let paced = BipedConfig { gait_clock_span: 1.5, ..with_clock.biped.clone().unwrap() };
+        let paced = TaskConfig { output_activation: Activation::TwoTanh, biped: Some(paced) };
+        assert_eq!(task_shape("biped-walk-distance", &paced), Some((17, 7)));
+        assert_eq!(build_task("biped-walk-distance", &paced).unwrap().output_names()[6], "clock rate");
         let e = build_task("juggle", &c).err().unwrap();
         assert!(e.contains("experiment.task") && e.contains("juggle"), "{e}");
     }

@@ -165,7 +165,7 @@ impl Task for BipedTask {
     }
 
     fn output_names(&self) -> Vec<String> {
-        biped::output_names()
+        biped::output_names(self.sim.config().clock_rate_output())
     }
 
     fn evaluate(&self, network: &mut Network, seed: u64) -> Evaluation {

@@ -123,6 +123,48 @@ fn the_gait_clock_adds_two_inputs_and_the_standing_pose_reads_zero() {
     assert_eq!(r.0[100][..15], plain.0[100][..]);
 }
 
+/// Records what a controller is shown, holds the pose, and asks for the clock rate of
+/// each of its calls in turn.
+struct PacedRecorder {
+    seen: Vec<Vec<f64>>,
+    rates: fn(usize) -> f64,
+}
+
+impl neatwalk_eval::controller::Controller for PacedRecorder {
+    fn targets(&mut self, inputs: &[f64], _robot: &RobotModel) -> [f64; 6] {
+        self.seen.push(inputs.to_vec());
+        [0.0; 6]
+    }
+
+    fn clock_rate(&self) -> Option<f64> {
+        Some((self.rates)(self.seen.len() - 1))
+    }
+}
+
+#[test]
+fn a_paced_clock_runs_at_the_rate_the_controller_last_set() {
+    let config = BipedConfig { gait_clock_hz: 1.0, gait_clock_span: 2.0, ..BipedConfig::default() };
+    // r = 1 for the first second (2 Hz), then r = -1 (0.5 Hz).
+    let mut r = PacedRecorder { seen: Vec::new(), rates: |call| if call < 120 { 1.0 } else { -1.0 } };
+    let t = run_episode(&sim(config.clone()), &mut r, 1, EpisodeOptions::default());
+    // The pace it chose: 2 Hz for 120 steps, 0.5 Hz for the rest.
+    let n = t.records.len() as f64;
+    assert!(n > 600.0, "the held pose stood: {n} steps");
+    let mean = (120.0 * 2.0 + (n - 120.0) * 0.5) / n;
+    assert!((t.clock_hz.unwrap() - mean).abs() < 1e-12, "{:?} against {mean}", t.clock_hz);
+    for (step, cycles) in [(0usize, 0.0), (60, 1.0), (120, 2.0), (240, 2.5), (600, 4.0)] {
+        let phase = 2.0 * std::f64::consts::PI * cycles;
+        let (sin, cos) = (r.seen[step][15], r.seen[step][16]);
+        assert!((sin - phase.sin()).abs() < 1e-9 && (cos - phase.cos()).abs() < 1e-9, "step {step}: {sin}, {cos}");
+    }
+    // A controller that leaves the rate alone, or a span of 1, keeps the fixed clock.
+    let mut fixed = PacedRecorder { seen: Vec::new(), rates: |_| 1.0 };
+    let t = run_episode(&sim(BipedConfig { gait_clock_span: 1.0, ..config }), &mut fixed, 1, EpisodeOptions::default());
+    assert_eq!(t.clock_hz, None);
+    let phase = 2.0 * std::f64::consts::PI * 0.5;
+    assert!((fixed.seen[60][15] - phase.sin()).abs() < 1e-12 && (fixed.seen[60][16] - phase.cos()).abs() < 1e-12);
+}
+
 /// Pearson's correlation of two equally long series: how well an input tracks the motion
 /// it should read, where the two differ by a step's lag and by contact corrections.
 fn correlation(a: &[f64], b: &[f64]) -> f64 {
