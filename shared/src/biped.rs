@@ -240,10 +240,11 @@ pub struct BipedConfig {
     /// `r` (read on [-1, 1] like the others, not scaled by `output_scale`), and the clock's
     /// phase advances at `gait_clock_hz * gait_clock_span^r` Hz, `r` held between control
     /// steps (0 before the first). So with `gait_clock_hz = 1.1` and a span of 1.5 the
-    /// rate is anywhere in 0.73-1.65 Hz, and each run, each moment of a run, finds its own
-    /// pace rather than the one an experiment fixed. With `gait_clock_reset` a landing
-    /// still sets the phase. 1 (the default): six outputs, the clock at `gait_clock_hz`
-    /// (docs/DECISIONS.md).
+    /// rate is anywhere in 0.73-1.65 Hz, and each run, each moment of a run, may set its
+    /// own pace rather than the one an experiment fixed (the walkers of docs/RESULTS.md
+    /// settle near the centre, "A clock the controller paces"). With `gait_clock_reset` a
+    /// landing still sets the phase. 1 (the default): six outputs, the clock at
+    /// `gait_clock_hz` (docs/DECISIONS.md).
     pub gait_clock_span: f64,
     /// Adds three inputs after the body inputs: the torso's pitch rate and whether each
     /// foot touches the ground. Off (the report's inputs): a controller sees no contact
