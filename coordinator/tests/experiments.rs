@@ -23,9 +23,14 @@ fn shipped() -> Vec<(String, Experiment)> {
         .collect()
 }
 
+/// The shipped experiment `stem`.
+fn experiment(experiments: &[(String, Experiment)], stem: &str) -> Experiment {
+    experiments.iter().find(|(s, _)| s == stem).map(|(_, e)| e.clone()).unwrap_or_else(|| panic!("{stem}.toml"))
+}
+
 /// The `[task]` of the shipped biped experiment `stem` and its network's shape.
 fn biped(experiments: &[(String, Experiment)], stem: &str) -> (BipedConfig, (u32, u32)) {
-    let (_, e) = experiments.iter().find(|(s, _)| s == stem).unwrap_or_else(|| panic!("{stem}.toml"));
+    let e = experiment(experiments, stem);
     (e.task.biped.clone().expect("a biped task"), e.shape())
 }
 
@@ -93,8 +98,7 @@ fn the_mirrored_walker_is_the_reflex_walker_with_its_legs_trading_roles_at_each_
 #[test]
 fn the_20_s_walker_is_the_eight_episode_walker_trained_on_the_targets_episodes_with_one_species() {
     let experiments = shipped();
-    let find = |stem: &str| experiments.iter().find(|(s, _)| s == stem).map(|(_, e)| e.clone()).unwrap();
-    let (long, ep8) = (find("walk-mirrored-20s"), find("walk-mirrored-ep8"));
+    let (long, ep8) = (experiment(&experiments, "walk-mirrored-20s"), experiment(&experiments, "walk-mirrored-ep8"));
     let (long_task, ep8_task) = (long.task.biped.clone().unwrap(), ep8.task.biped.clone().unwrap());
     assert_eq!(long_task.episode_seconds, 20.0, "trained on the target's episode length");
     assert_eq!(BipedConfig { episode_seconds: ep8_task.episode_seconds, ..long_task.clone() }, ep8_task);
@@ -111,8 +115,7 @@ fn the_20_s_walker_is_the_eight_episode_walker_trained_on_the_targets_episodes_w
 #[test]
 fn the_paced_walker_is_the_20_s_walker_with_a_price_on_falls_and_a_clock_its_network_sets() {
     let experiments = shipped();
-    let find = |stem: &str| experiments.iter().find(|(s, _)| s == stem).map(|(_, e)| e.clone()).unwrap();
-    let (paced, long) = (find("walk-paced"), find("walk-mirrored-20s"));
+    let (paced, long) = (experiment(&experiments, "walk-paced"), experiment(&experiments, "walk-mirrored-20s"));
     let (paced_task, long_task) = (paced.task.biped.clone().unwrap(), long.task.biped.clone().unwrap());
     assert_eq!((paced_task.gait_clock_hz, paced_task.gait_clock_span), (1.1, 1.5));
     assert_eq!(paced.shape(), (long.shape().0, 7), "the seventh output is the clock's rate");

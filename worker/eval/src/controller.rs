@@ -139,10 +139,8 @@ impl TorsoReflex {
 pub struct GaitClock {
     hz: f64,
     reset: bool,
-    /// `gait_clock_span`, with a controller-set rate.
-    span: Option<f64>,
     /// The phase summed step by step, with a controller-set rate.
-    paced: PacedPhase,
+    paced: Option<PacedPhase>,
     /// Physics steps a foot must be off the ground for its touching down to count.
     swing_steps: u64,
     /// Steps each foot has been off the ground since it last touched it; `None` before
@@ -158,8 +156,12 @@ impl GaitClock {
         GaitClock {
             hz: config.gait_clock_hz,
             reset: config.gait_clock_reset,
-            span: config.clock_rate_output().then_some(config.gait_clock_span),
-            paced: PacedPhase { cycles: 0.0, hz: config.gait_clock_hz, dt: 1.0 / config.physics_hz },
+            paced: config.clock_rate_output().then_some(PacedPhase {
+                span: config.gait_clock_span,
+                cycles: 0.0,
+                hz: config.gait_clock_hz,
+                dt: 1.0 / config.physics_hz,
+            }),
             swing_steps: (CLOCK_RESET_SWING_SECONDS * config.physics_hz).round() as u64,
             off_steps: [None; 2],
             anchor: None,
@@ -169,8 +171,8 @@ impl GaitClock {
     /// The clock's angle (rad) at time `t` (s), the end of the last step passed to
     /// [`GaitClock::after_step`].
     pub fn angle(&self, t: f64) -> f64 {
-        if self.span.is_some() {
-            return 2.0 * std::f64::consts::PI * self.paced.cycles;
+        if let Some(paced) = &self.paced {
+            return 2.0 * std::f64::consts::PI * paced.cycles;
         }
         match self.anchor {
             // The unreset clock's exact expression: results without resets keep their bits.
@@ -183,21 +185,21 @@ impl GaitClock {
     /// [-1, 1]; NaN reads 0): `gait_clock_hz * gait_clock_span^r` from the next step on.
     /// Without, does nothing.
     pub fn set_rate(&mut self, r: f64) {
-        if let Some(span) = self.span {
+        if let Some(paced) = &mut self.paced {
             let r = if r.is_nan() { 0.0 } else { r.clamp(-1.0, 1.0) };
-            self.paced.hz = self.hz * span.powf(r);
+            paced.hz = self.hz * paced.span.powf(r);
         }
     }
 
     /// The rate (Hz) the clock runs at now, with a controller-set rate; `None` without.
     pub fn rate(&self) -> Option<f64> {
-        self.span.map(|_| self.paced.hz)
+        self.paced.map(|p| p.hz)
     }
 
     /// Reads the foot contacts (right, left) at the end of a physics step, at time `t`.
     pub fn after_step(&mut self, contacts: [bool; 2], t: f64) {
-        if self.span.is_some() {
-            self.paced.cycles += self.paced.hz * self.paced.dt;
+        if let Some(paced) = &mut self.paced {
+            paced.cycles += paced.hz * paced.dt;
         }
         if !self.reset {
             return;
@@ -207,7 +209,9 @@ impl GaitClock {
             match (touches, *off) {
                 (true, Some(steps)) if steps >= self.swing_steps => {
                     self.anchor = Some((0.5 * k as f64, t));
-                    self.paced.cycles = 0.5 * k as f64;
+                    if let Some(paced) = &mut self.paced {
+                        paced.cycles = 0.5 * k as f64;
+                    }
                     *off = Some(0);
                 }
                 (true, _) => *off = Some(0),
@@ -221,6 +225,8 @@ impl GaitClock {
 /// A gait clock's phase under a controller-set rate.
 #[derive(Debug, Clone, Copy)]
 struct PacedPhase {
+    /// `gait_clock_span`.
+    span: f64,
     /// The phase (cycles).
     cycles: f64,
     /// The rate it advances at (Hz), the controller's last.
